@@ -11,7 +11,7 @@ import time
 import pytest
 
 from depthseg.errors import DepthsegError
-from depthseg.io.staging import StagedDir
+from depthseg.io.staging import StagedDir, host_name
 
 from .conftest import REPO
 
@@ -19,13 +19,17 @@ from .conftest import REPO
 def test_stale_stage_of_a_dead_process_is_removed_and_a_live_one_kept(tmp_path):
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    stale = tmp_path / f".out.tool-partial-{dead.pid}"
-    live = tmp_path / f".out.tool-partial-{os.getppid()}"  # the test runner's parent is alive
-    for d in (stale, live):
+    stale = tmp_path / f".out.tool-partial-{host_name()}-{dead.pid}"
+    live = tmp_path / f".out.tool-partial-{host_name()}-{os.getppid()}"  # the test runner's parent is alive
+    # on a shared file system: another node's stage, whose pid means nothing here, and a stage of the old naming
+    other_node = tmp_path / f".out.tool-partial-{host_name()}x-{dead.pid}"
+    legacy = tmp_path / f".out.tool-partial-{dead.pid}"
+    for d in (stale, live, other_node, legacy):
         d.mkdir()
         (d / "half.bin").write_bytes(b"x")
     staged = StagedDir(tmp_path / "out", overwrite=False, marker="m.json", tool="tool")
-    assert not stale.exists() and live.is_dir()
+    assert not stale.exists() and live.is_dir() and other_node.is_dir() and legacy.is_dir()
+    assert staged.path.name == f".out.tool-partial-{host_name()}-{os.getpid()}"
     (staged.path / "m.json").write_text("{}")
     assert staged.publish() == []
     assert (tmp_path / "out" / "m.json").is_file() and not staged.path.exists()

@@ -22,6 +22,7 @@ from depthseg.depth.generate import dataset_frames, write_depth_maps
 from depthseg.depth.registry import build_source
 from depthseg.depth.source import SourceSpec, check_folder_name
 from depthseg.errors import DepthsegError
+from depthseg.parallel import check_workers
 
 HELP = "compute depth maps of a source (sgbm, ipbasic, external:DIR) for a dataset"
 
@@ -38,6 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_workers(args.workers)
     spec = args.source
     if args.name is not None:
         check_folder_name(args.name)
@@ -48,6 +50,6 @@ def run(args: argparse.Namespace) -> int:
     source = build_source(spec)
     layout = DatasetLayout(args.data)
     ids = dataset_frames(layout, args.split)
-    summary = write_depth_maps(layout, source, ids, workers=max(1, args.workers), overwrite=args.overwrite)
+    summary = write_depth_maps(layout, source, ids, workers=args.workers, overwrite=args.overwrite)
     print(f"depth {source.name}: {summary.written} written, {summary.skipped} kept (exist) in {summary.folder}")
     return 0

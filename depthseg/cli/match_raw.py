@@ -15,6 +15,7 @@ from pathlib import Path
 from depthseg.data.match_raw import MatchOptions, format_summary, match_raw
 from depthseg.data.splits import parse_ratio
 from depthseg.errors import DepthsegError
+from depthseg.parallel import check_workers
 
 HELP = "match KITTI Semantics to KITTI Raw and write an RGB-D dataset"
 
@@ -45,8 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.workers < 1:
-        raise DepthsegError(f"--workers {args.workers}: must be at least 1")
+    check_workers(args.workers)
     if args.max_image_diff < 0:
         raise DepthsegError(f"--max-image-diff {args.max_image_diff}: must not be negative")
     opts = MatchOptions(

@@ -23,6 +23,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from depthseg.data.calib import FrameCalib
 from depthseg.errors import DepthsegError
 
 SPLITS = ("train", "val")
@@ -82,11 +83,17 @@ class DatasetLayout:
             raise DepthsegError(f"{path}: split {split!r} is empty")
         return ids
 
-    def read_calib(self, frame_id: str) -> dict:
+    def read_calib(self, frame_id: str) -> FrameCalib:
+        """The frame's calibration record (K, baseline, image size, projections, source).
+
+        Raises:
+            DepthsegError: the file is missing, not JSON, or lacks (or garbles) K, baseline or image_size.
+        """
         path = self.calib(frame_id)
         try:
-            return json.loads(path.read_text(encoding="utf-8"))
+            record = json.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise DepthsegError(f"{path}: calibration not found") from None
-        except json.JSONDecodeError as e:
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise DepthsegError(f"{path}: not valid JSON ({e})") from None
+        return FrameCalib.from_dict(record, path)

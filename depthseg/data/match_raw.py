@@ -15,7 +15,6 @@ import functools
 import shutil
 from collections import defaultdict
 from collections.abc import Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from depthseg.data.calib import FrameCalib, FrameSource
 from depthseg.data.layout import DatasetLayout
 from depthseg.data.splits import split_by_drive, split_by_frame
 from depthseg.errors import DepthsegError, KittiFormatError
@@ -36,6 +36,7 @@ from depthseg.io.labels import label_ids_to_train_ids, read_semantic
 from depthseg.io.mapping import MappingLine, read_train_mapping
 from depthseg.io.staging import StagedDir
 from depthseg.io.velodyne import read_velodyne_bin
+from depthseg.parallel import process_map
 
 MANIFEST_VERSION = 1
 
@@ -233,11 +234,8 @@ def _match_and_write(line: MappingLine, opts: MatchOptions, staging: Path) -> di
         shutil.copyfile(gt_path, out.groundtruth(fid))
     if dense_path is not None:
         shutil.copyfile(dense_path, out.dense(fid))
-    calib_record = calib.to_dict()
-    calib_record["image_size"] = list(size)
-    calib_record["source"] = {"date": ref.date, "drive": ref.drive, "frame": ref.frame,
-                              "calib_dir": str(date_dir), "velodyne": str(bin_path)}
-    atomic_write_json(out.calib(fid), calib_record)
+    source = FrameSource(ref.date, ref.drive, ref.frame, {"calib_dir": str(date_dir), "velodyne": str(bin_path)})
+    atomic_write_json(out.calib(fid), FrameCalib.from_camera(calib, size, source).to_dict())
     return checks
 
 
@@ -253,15 +251,8 @@ def _stage(opts: MatchOptions) -> StagedDir:
 
 
 def _run_frames(lines: list[MappingLine], opts: MatchOptions, staging: Path) -> Iterator[FrameRecord]:
-    if opts.workers <= 1:
-        for line in lines:
-            yield match_frame(line, opts, staging)
-        return
-    pool = ProcessPoolExecutor(max_workers=opts.workers)
-    try:
-        yield from pool.map(match_frame, lines, [opts] * len(lines), [staging] * len(lines), chunksize=4)
-    finally:  # on an early stop (--strict, Ctrl-C) no worker may still write into the staging folder
-        pool.shutdown(wait=True, cancel_futures=True)
+    n = len(lines)
+    return process_map(match_frame, lines, [opts] * n, [staging] * n, workers=opts.workers, chunksize=4)
 
 
 def _assign_splits(records: list[FrameRecord], opts: MatchOptions) -> tuple[list[str], list[str]]:

@@ -64,10 +64,7 @@ def fill_holes(depth: np.ndarray, focal: float, baseline: float) -> np.ndarray:
 def frame_calib(layout: DatasetLayout, frame_id: str) -> tuple[float, float]:
     """``(focal, baseline)`` of a frame: pixels, metres."""
     calib = layout.read_calib(frame_id)
-    try:
-        return float(np.asarray(calib["K"], dtype=np.float64)[0][0]), float(calib["baseline"])
-    except (KeyError, TypeError, ValueError, IndexError) as e:
-        raise DepthsegError(f"{layout.calib(frame_id)}: needs K and baseline ({e})") from None
+    return calib.focal, calib.baseline
 
 
 def gt_path(layout: DatasetLayout, gt: str, frame_id: str) -> Path:

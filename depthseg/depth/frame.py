@@ -75,12 +75,7 @@ def load_frame(layout: DatasetLayout, frame_id: str, inputs: Iterable[str] = (),
             calibration, or a requested input map is missing (the message names the file).
     """
     calib = layout.read_calib(frame_id)
-    try:
-        K = np.asarray(calib["K"], dtype=np.float64).reshape(3, 3)
-        baseline = float(calib["baseline"])
-        size = (int(calib["image_size"][0]), int(calib["image_size"][1]))
-    except (KeyError, TypeError, ValueError) as e:
-        raise DepthsegError(f"{layout.calib(frame_id)}: needs K, baseline and image_size ({e})") from None
+    K, baseline, size = calib.K.copy(), calib.baseline, calib.image_size
     left = _check_size(layout.image_2(frame_id), read_rgb(layout.image_2(frame_id)), size)
     right_path = layout.image_3(frame_id)
     rgb_right = _check_size(right_path, read_rgb(right_path), size) if right and right_path.is_file() else None

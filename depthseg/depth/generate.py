@@ -17,13 +17,10 @@ version that started the folder; it is provenance, not a setting, and is not com
 from __future__ import annotations
 
 import json
-import multiprocessing
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 from tqdm import tqdm
 
 import depthseg
@@ -33,6 +30,7 @@ from depthseg.depth.source import DepthSource, check_folder_name
 from depthseg.errors import DepthsegError, require_file
 from depthseg.io.atomic import atomic_write_json
 from depthseg.io.depth_png import write_depth_png
+from depthseg.parallel import process_map
 
 SOURCE_RECORD = "source.json"
 VERSION_KEY = "depthseg_version"  # in the record for provenance; not a setting (it is not compared)
@@ -130,22 +128,9 @@ def _one(root: Path, source: DepthSource, frame_id: str) -> str:
     return frame_id
 
 
-def _init_worker() -> None:
-    cv2.setNumThreads(1)  # one process per core; OpenCV's own threads would oversubscribe
-
-
 def _run(root: Path, source: DepthSource, ids: list[str], workers: int) -> Iterator[str]:
-    if workers <= 1:
-        for fid in ids:
-            yield _one(root, source, fid)
-        return
-    # spawn, not fork: a fork taken while OpenCV's thread pool is busy can deadlock the child
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init_worker)
-    try:
-        yield from pool.map(_one, [root] * len(ids), [source] * len(ids), ids, chunksize=2)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    n = len(ids)
+    return process_map(_one, [root] * n, [source] * n, ids, workers=workers, chunksize=2)
 
 
 def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequence[str], *, workers: int = 1,

@@ -8,12 +8,19 @@ the end, so an interrupted run leaves nothing half-written, and an existing resu
   any other folder is refused, since replacing it would delete someone's files;
 * publishing without ``--overwrite`` renames only onto an absent or empty folder, so of two runs racing for one
   output the second fails instead of silently replacing the first.
+
+A stage is named ``.<out>.<tool>-partial-<host>-<pid>``. A later run removes a stage whose process is gone, but only
+a stage of its own host: on a shared file system a process id says nothing about another node's processes, so
+another node's stage (live or not) is left alone.
 """
 
 from __future__ import annotations
 
+import glob
 import os
+import re
 import shutil
+import socket
 from pathlib import Path
 
 from depthseg.errors import DepthsegError
@@ -38,18 +45,22 @@ class StagedDir:
         self._check_out()
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self._remove_stale()
-        self.path = self.out.parent / f".{self.out.name}.{tool}-partial-{os.getpid()}"
+        self.path = self.out.parent / f"{self._prefix('partial')}{host_name()}-{os.getpid()}"
         if self.path.exists():
             shutil.rmtree(self.path)
         self.path.mkdir()
 
+    def _prefix(self, kind: str) -> str:
+        return f".{self.out.name}.{self.tool}-{kind}-"
+
     def _remove_stale(self) -> None:
-        """Remove staging folders of earlier runs for this output whose process is gone (killed with SIGKILL,
-        or a machine that went down): nobody can finish them."""
-        for stale in self.out.parent.glob(f".{self.out.name}.{self.tool}-partial-*"):
-            pid = stale.name.rsplit("-", 1)[-1]
-            if pid.isdigit() and not _process_alive(int(pid)):
-                shutil.rmtree(stale, ignore_errors=True)
+        """Remove staging folders of earlier runs on this host for this output whose process is gone (killed with
+        SIGKILL): nobody can finish them. Stages of other hosts, and of the older host-less naming, are kept."""
+        prefix = self._prefix("partial")
+        for stage in self.out.parent.glob(f"{glob.escape(prefix)}*"):
+            host, _, pid = stage.name[len(prefix):].rpartition("-")
+            if host == host_name() and pid.isdigit() and not _process_alive(int(pid)):
+                shutil.rmtree(stage, ignore_errors=True)
 
     def _check_out(self) -> None:
         out = self.out
@@ -79,7 +90,7 @@ class StagedDir:
                                     f"replaced") from None
             return []
         self._check_out()
-        old = out.parent / f".{out.name}.{self.tool}-old-{os.getpid()}"
+        old = out.parent / f"{self._prefix('old')}{host_name()}-{os.getpid()}"
         os.replace(out, old)
         os.replace(self.path, out)
         lost = sorted(p.name for p in old.iterdir() if not (out / p.name).exists())
@@ -89,6 +100,12 @@ class StagedDir:
     def discard(self) -> None:
         """Remove the staged folder (after a failure or an interrupt)."""
         shutil.rmtree(self.path, ignore_errors=True)
+
+
+def host_name() -> str:
+    """This machine's name as it goes into a stage name (characters other than letters, digits, '.', '_' become
+    '_'; never empty)."""
+    return re.sub(r"[^A-Za-z0-9._]", "_", socket.gethostname()) or "localhost"
 
 
 def _process_alive(pid: int) -> bool:
