@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from depthseg.data.match_raw import MatchOptions, format_summary, match_raw
-from depthseg.data.splits import parse_ratio
+from depthseg.data.splits import parse_drive_list, parse_ratio
 from depthseg.errors import DepthsegError
 from depthseg.parallel import check_workers
 
@@ -26,9 +26,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mapping", type=Path, required=True, help="stereo/flow 2015 devkit mapping/train_mapping.txt")
     p.add_argument("--out", type=Path, required=True, help="output dataset folder (must be new or empty)")
     p.add_argument("--seed", type=int, default=0, help="seed of the train/val split (default 0)")
-    p.add_argument("--split-by", choices=("drive", "frame"), default="drive",
-                   help="drive: no drive in both splits (default); frame: plain random split as in the paper")
+    p.add_argument("--split-by", choices=("drive", "frame", "dc"), default="drive",
+                   help="drive: no drive in both splits (default); frame: plain random split as in the paper; "
+                        "dc: KITTI Depth Completion's validation drives (from --depth-annotated's val/ folder, "
+                        "else the published 13) go to val first, then whole drives up to --ratio")
     p.add_argument("--ratio", default="6:1", help="train:val ratio (default 6:1)")
+    p.add_argument("--val-drives", default=None, metavar="LIST",
+                   help="exactly these drives form val: comma-separated (2011_09_26_drive_0005_sync,...) or @FILE "
+                        "with one a line")
+    p.add_argument("--folds", type=int, default=0, metavar="K",
+                   help="also write K drive-grouped folds to splits/fold_<k>/{train,val}.txt (k = 0..K-1)")
     p.add_argument("--depth-annotated", type=Path, default=None,
                    help="KITTI Depth Completion data_depth_annotated folder: copy its ground truth when present")
     p.add_argument("--dense-depth", type=Path, default=None,
@@ -55,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         dense_depth=args.dense_depth,
         right_lidar=args.right_lidar, overwrite=args.overwrite, workers=args.workers, strict=args.strict,
         max_image_diff=args.max_image_diff, min_x=args.min_x,
+        val_drives=tuple(parse_drive_list(args.val_drives)) if args.val_drives else (), folds=args.folds,
     )
     manifest = match_raw(opts, argv=sys.argv)
     print(format_summary(manifest))

@@ -12,6 +12,8 @@
     OUT/calib/<id>.json             K, P2, P3, baseline, image size, source date/drive/frame
     OUT/depth/<source>/<id>.png     depth maps of a depth source (``depthseg depth``)
     OUT/splits/{train,val}.txt      frame ids, one a line
+    OUT/splits/val_drives.txt       the drives of the val frames, one a line (keep them out of depth training)
+    OUT/splits/fold_<k>/{train,val,val_drives}.txt  drive-grouped k-fold splits (``--folds K``)
     OUT/manifest.json               every frame with its provenance, checks and outcome
 
 ``<id>`` is the KITTI Semantics name, e.g. ``000002_10``.
@@ -64,6 +66,27 @@ class DatasetLayout:
 
     def split_file(self, split: str) -> Path:
         return self.root / "splits" / f"{split}.txt"
+
+    def fold_split_file(self, fold: int, split: str) -> Path:
+        """``splits/fold_<k>/<split>.txt`` of ``--folds`` (``split``: train, val or val_drives)."""
+        return self.root / "splits" / f"fold_{fold}" / f"{split}.txt"
+
+    @property
+    def val_drives_file(self) -> Path:
+        return self.root / "splits" / "val_drives.txt"
+
+    def read_val_drives(self) -> list[str]:
+        """The validation drives (``splits/val_drives.txt``): a depth network whose output feeds an evaluation on
+        this dataset must not train on them.
+
+        Raises:
+            DepthsegError: the file is missing (a dataset written before the file existed: rerun its tool).
+        """
+        path = self.val_drives_file
+        if not path.is_file():
+            raise DepthsegError(f"{path}: validation drive list not found (written by match-raw and import-dc; "
+                                f"rerun the tool that wrote {self.root})")
+        return [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
 
     @property
     def manifest(self) -> Path:

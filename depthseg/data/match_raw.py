@@ -25,7 +25,14 @@ from tqdm import tqdm
 
 from depthseg.data.calib import FrameCalib, FrameSource
 from depthseg.data.layout import DatasetLayout
-from depthseg.data.splits import split_by_drive, split_by_frame
+from depthseg.data.splits import (
+    dc_val_drives,
+    drive_folds,
+    split_by_drive,
+    split_by_frame,
+    split_preferring,
+    split_with_val_drives,
+)
 from depthseg.errors import DepthsegError, KittiFormatError
 from depthseg.geometry.projection import project_velodyne
 from depthseg.io.atomic import atomic_write_json, atomic_write_png, atomic_write_text
@@ -74,6 +81,8 @@ class MatchOptions:
     strict: bool = False
     max_image_diff: float = 2.0
     min_x: float = 0.0
+    val_drives: tuple[str, ...] = ()
+    folds: int = 0
 
 
 @dataclass
@@ -255,21 +264,77 @@ def _run_frames(lines: list[MappingLine], opts: MatchOptions, staging: Path) -> 
     return process_map(match_frame, lines, [opts] * n, [staging] * n, workers=opts.workers, chunksize=4)
 
 
+def _drive_groups(records: list[FrameRecord]) -> dict[str, list[str]]:
+    groups: dict[str, list[str]] = defaultdict(list)
+    for r in records:
+        if r.outcome == MATCHED:
+            groups[r.raw["drive"]].append(r.id)
+    return dict(groups)
+
+
+def check_split_options(opts: MatchOptions, lines: list[MappingLine]) -> None:
+    """Refuse split options that cannot work, before any frame is matched."""
+    if opts.split_by not in ("drive", "frame", "dc"):
+        raise DepthsegError(f"--split-by {opts.split_by!r}: expected 'drive', 'frame' or 'dc'")
+    if opts.val_drives:
+        if opts.split_by != "drive":
+            raise DepthsegError(f"--val-drives names the validation drives itself; it does not combine with "
+                                f"--split-by {opts.split_by}")
+        known = {ln.ref.drive for ln in lines if ln.ref is not None}
+        unknown = [d for d in opts.val_drives if d not in known]
+        if unknown:
+            raise DepthsegError(f"--val-drives {', '.join(unknown)}: no line of {opts.mapping} names "
+                                f"{'this drive' if len(unknown) == 1 else 'these drives'}")
+    if opts.split_by == "dc":
+        dc_val_drives(opts.depth_annotated)
+    if opts.folds == 1 or opts.folds < 0:
+        raise DepthsegError(f"--folds {opts.folds}: needs at least 2 folds (0 = none)")
+
+
 def _assign_splits(records: list[FrameRecord], opts: MatchOptions) -> tuple[list[str], list[str]]:
     matched = [r for r in records if r.outcome == MATCHED]
+    groups = _drive_groups(records)
     if opts.split_by == "frame":
         train, val = split_by_frame([r.id for r in matched], opts.ratio, opts.seed)
-    elif opts.split_by == "drive":
-        groups: dict[str, list[str]] = defaultdict(list)
-        for r in matched:
-            groups[r.raw["drive"]].append(r.id)
-        train, val = split_by_drive(groups, opts.ratio, opts.seed)
+    elif opts.val_drives:
+        train, val = split_with_val_drives(groups, opts.val_drives)
+    elif opts.split_by == "dc":
+        train, val = split_preferring(groups, dc_val_drives(opts.depth_annotated), opts.ratio, opts.seed)
     else:
-        raise DepthsegError(f"--split-by {opts.split_by!r}: expected 'drive' or 'frame'")
+        train, val = split_by_drive(groups, opts.ratio, opts.seed)
     which = {i: "train" for i in train} | {i: "val" for i in val}
     for r in matched:
         r.split = which[r.id]
     return train, val
+
+
+def _write_ids(path: Path, ids: Iterable[str]) -> None:
+    atomic_write_text(path, "".join(f"{i}\n" for i in ids))
+
+
+def write_splits(layout: DatasetLayout, records: list[FrameRecord], train: list[str], val: list[str],
+                 opts: MatchOptions) -> dict[str, Any]:
+    """``splits/{train,val}.txt``, ``splits/val_drives.txt`` (every drive with a validation frame) and, with
+    ``--folds K``, ``splits/fold_<k>/{train,val,val_drives}.txt``; returns the manifest's split entry."""
+    _write_ids(layout.split_file("train"), train)
+    _write_ids(layout.split_file("val"), val)
+    drive_of = {r.id: r.raw["drive"] for r in records if r.outcome == MATCHED}
+    val_drives = sorted({drive_of[i] for i in val})
+    _write_ids(layout.val_drives_file, val_drives)
+    entry: dict[str, Any] = {"val_drives": val_drives}
+    if opts.split_by == "dc":
+        entry["dc_val_drives"] = dc_val_drives(opts.depth_annotated)
+    if opts.folds:
+        groups = _drive_groups(records)
+        folds = drive_folds(groups, opts.folds, opts.seed)
+        entry["folds"] = []
+        for k, drives in enumerate(folds):
+            fold_train, fold_val = split_with_val_drives(groups, drives)
+            _write_ids(layout.fold_split_file(k, "train"), fold_train)
+            _write_ids(layout.fold_split_file(k, "val"), fold_val)
+            _write_ids(layout.fold_split_file(k, "val_drives"), drives)
+            entry["folds"].append({"val_drives": drives, "train": len(fold_train), "val": len(fold_val)})
+    return entry
 
 
 def match_raw(opts: MatchOptions, argv: Iterable[str] | None = None) -> dict[str, Any]:
@@ -283,6 +348,7 @@ def match_raw(opts: MatchOptions, argv: Iterable[str] | None = None) -> dict[str
             with ``opts.strict``, the first frame that could not be matched.
     """
     lines = read_train_mapping(opts.mapping)
+    check_split_options(opts, lines)
     semantics_training_dir(opts.semantics)
     if not opts.raw.is_dir():
         raise DepthsegError(f"{opts.raw}: KITTI raw folder not found")
@@ -303,9 +369,9 @@ def match_raw(opts: MatchOptions, argv: Iterable[str] | None = None) -> dict[str
                                 + _first_reason(records))
         train, val = _assign_splits(records, opts)
         layout = DatasetLayout(staging)
-        atomic_write_text(layout.split_file("train"), "".join(f"{i}\n" for i in train))
-        atomic_write_text(layout.split_file("val"), "".join(f"{i}\n" for i in val))
+        split_entry = write_splits(layout, records, train, val, opts)
         manifest = _manifest(records, opts, train, val, argv)
+        manifest["splits"] = split_entry
         atomic_write_json(layout.manifest, manifest)
         manifest["replaced"] = staged.publish()
     except BaseException:
@@ -346,8 +412,15 @@ def format_summary(manifest: dict[str, Any], max_problems: int = 20) -> str:
     for key, title in OUTCOME_TITLES.items():
         lines.append(f"  {title:<20} {s[key]:>5}")
     ratio = f"{s['train'] / s['val']:.2f}:1" if s["val"] else "no val frames"
-    lines.append(f"  split by {opts['split_by']} (seed {opts['seed']}, asked {opts['ratio']}): "
-                 f"train {s['train']}, val {s['val']} ({ratio})")
+    how = f"--val-drives ({len(opts['val_drives'])} named)" if opts.get("val_drives") else \
+        f"{opts['split_by']} (seed {opts['seed']}, asked {opts['ratio']})"
+    lines.append(f"  split by {how}: train {s['train']}, val {s['val']} ({ratio})")
+    splits = manifest.get("splits", {})
+    if splits.get("val_drives"):
+        lines.append(f"  val drives ({len(splits['val_drives'])}, in splits/val_drives.txt; keep them out of any "
+                     f"depth network's training data): {', '.join(splits['val_drives'])}")
+    for k, fold in enumerate(splits.get("folds", [])):
+        lines.append(f"  fold_{k}: train {fold['train']}, val {fold['val']} ({len(fold['val_drives'])} drives)")
     if not s["val"]:
         drives = {f["raw"]["drive"] for f in manifest["frames"] if f["outcome"] == MATCHED}
         if opts["ratio"].endswith(":0"):
