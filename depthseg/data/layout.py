@@ -30,6 +30,18 @@ from depthseg.errors import DepthsegError
 
 SPLITS = ("train", "val")
 
+# The optional ground truth folders and the flag that fills each (match-raw, import-dc and add-gt take the same).
+GROUND_TRUTH_FLAGS = {"groundtruth": ("--depth-annotated", "data_depth_annotated"),
+                      "dense": ("--dense-depth", "dense_depth")}
+
+
+def ground_truth_hint(layout: DatasetLayout, kind: str) -> str:
+    """How to add ground truth of ``kind`` to ``layout``'s dataset, for an error message."""
+    flag, folder = GROUND_TRUTH_FLAGS.get(kind, ("--depth-annotated", "data_depth_annotated"))
+    where = "" if (layout.root / kind).is_dir() else f"{layout.root / kind} does not exist; "
+    return (f"{where}add it without losing depth/ with `depthseg add-gt --data {layout.root} {flag} <{folder}>`, "
+            f"or match with {flag}")
+
 
 @dataclass(frozen=True)
 class DatasetLayout:

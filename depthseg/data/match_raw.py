@@ -40,7 +40,7 @@ from depthseg.io.calibration import CAM_TO_CAM, VELO_TO_CAM, CameraCalib, read_r
 from depthseg.io.depth_png import read_depth_png, write_depth_png
 from depthseg.io.images import image_size, read_rgb
 from depthseg.io.labels import label_ids_to_train_ids, read_semantic
-from depthseg.io.mapping import MappingLine, read_train_mapping
+from depthseg.io.mapping import MappingLine, RawFrameRef, read_train_mapping
 from depthseg.io.staging import StagedDir
 from depthseg.io.velodyne import read_velodyne_bin
 from depthseg.parallel import process_map
@@ -126,9 +126,8 @@ def _require(path: Path, what: str) -> Path:
     return path
 
 
-def _groundtruth_path(root: Path, line: MappingLine) -> Path | None:
+def groundtruth_path(root: Path, ref: RawFrameRef) -> Path | None:
     """KITTI Depth Completion layout: ``<root>/{train,val}/<drive>/proj_depth/groundtruth/image_02/<frame>.png``."""
-    ref = line.ref
     for split in ("train", "val"):
         p = root / split / ref.drive / "proj_depth" / "groundtruth" / "image_02" / f"{ref.frame}.png"
         if p.is_file():
@@ -136,13 +135,17 @@ def _groundtruth_path(root: Path, line: MappingLine) -> Path | None:
     return None
 
 
-def _dense_path(root: Path, line: MappingLine) -> Path | None:
+def dense_path(root: Path, ref: RawFrameRef) -> Path | None:
     """Synthetic world layout: ``<root>/<drive>/image_02/<frame>.png``."""
-    p = root / line.ref.drive / "image_02" / f"{line.ref.frame}.png"
+    p = root / ref.drive / "image_02" / f"{ref.frame}.png"
     return p if p.is_file() else None
 
 
-def _optional_depth(path: Path | None, what: str, size: tuple[int, int], checks: dict[str, Any]) -> Path | None:
+# The optional ground truth kinds: folder in the dataset -> (match-raw flag, where a frame's map is in its input).
+GROUND_TRUTH = {"groundtruth": ("--depth-annotated", groundtruth_path), "dense": ("--dense-depth", dense_path)}
+
+
+def check_optional_depth(path: Path | None, what: str, size: tuple[int, int], checks: dict[str, Any]) -> Path | None:
     """Validate an optional per-frame depth map (16-bit, the image's size) and record it in ``checks``."""
     checks[what] = path is not None
     if path is not None:
@@ -226,11 +229,11 @@ def _match_and_write(line: MappingLine, opts: MatchOptions, staging: Path) -> di
         lidar_pixels=int((depth > 0).sum()),
         lidar_rows=[int(valid_rows[0]), int(valid_rows[-1])],
     )
-    gt_path = dense_path = None
+    gt_file = dense_file = None
     if opts.depth_annotated is not None:
-        gt_path = _optional_depth(_groundtruth_path(opts.depth_annotated, line), "groundtruth", size, checks)
+        gt_file = check_optional_depth(groundtruth_path(opts.depth_annotated, ref), "groundtruth", size, checks)
     if opts.dense_depth is not None:
-        dense_path = _optional_depth(_dense_path(opts.dense_depth, line), "dense", size, checks)
+        dense_file = check_optional_depth(dense_path(opts.dense_depth, ref), "dense", size, checks)
 
     out = DatasetLayout(staging)
     shutil.copyfile(sem_image_path, out.image_2(fid))
@@ -239,10 +242,10 @@ def _match_and_write(line: MappingLine, opts: MatchOptions, staging: Path) -> di
     atomic_write_png(out.semantic(fid), label_ids_to_train_ids(label_ids))
     if opts.right_lidar:
         write_depth_png(out.velodyne_raw(fid, right=True), project_velodyne(points, calib, size, 3, opts.min_x))
-    if gt_path is not None:
-        shutil.copyfile(gt_path, out.groundtruth(fid))
-    if dense_path is not None:
-        shutil.copyfile(dense_path, out.dense(fid))
+    if gt_file is not None:
+        shutil.copyfile(gt_file, out.groundtruth(fid))
+    if dense_file is not None:
+        shutil.copyfile(dense_file, out.dense(fid))
     source = FrameSource(ref.date, ref.drive, ref.frame, {"calib_dir": str(date_dir), "velodyne": str(bin_path)})
     atomic_write_json(out.calib(fid), FrameCalib.from_camera(calib, size, source).to_dict())
     return checks

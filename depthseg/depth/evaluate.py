@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from depthseg.data.layout import DatasetLayout
+from depthseg.data.layout import DatasetLayout, ground_truth_hint
 from depthseg.depth.metrics import CONVENTIONS, d1_all, depth_metrics, mean_over_images
 from depthseg.depth.regions import REGIONS, region_masks
 from depthseg.depth.stereo import fill_background
@@ -131,7 +131,8 @@ def evaluate_depth(layout: DatasetLayout, sources: Sequence[str], frame_ids: Seq
     frame_ids = [f for f in frame_ids if f not in set(without_gt)]
     if not frame_ids:
         folder = gt_path(layout, gt, "x").parent
-        raise DepthsegError(f"{folder}: none of the {len(without_gt)} frames has {GT_TITLES[gt]}")
+        raise DepthsegError(f"{folder}: none of the {len(without_gt)} frames has {GT_TITLES[gt]} "
+                            f"({ground_truth_hint(layout, gt)})")
     per: dict[str, dict[str, Any]] = {s: {} for s in sources}
     for fid in tqdm(frame_ids, desc="evaluate-depth", unit="frame", disable=None if progress else True):
         g = read_depth_png(require_file(gt_path(layout, gt, fid), f"{gt} ground truth"))

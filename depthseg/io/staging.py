@@ -32,7 +32,8 @@ class StagedDir:
     Args:
         out: the final folder.
         overwrite: replace an earlier output of the same tool.
-        marker: a file name every output of the tool holds (identifies folders it may replace).
+        marker: a file name every output of the tool holds (identifies folders it may replace); None for a folder
+            the caller owns (a sub-folder of its own output), which ``overwrite`` replaces whatever it holds.
         tool: the tool's name, for messages.
 
     Raises:
@@ -40,7 +41,7 @@ class StagedDir:
             folder without the marker.
     """
 
-    def __init__(self, out: str | Path, overwrite: bool, marker: str, tool: str) -> None:
+    def __init__(self, out: str | Path, overwrite: bool, marker: str | None, tool: str) -> None:
         self.out, self.overwrite, self.marker, self.tool = Path(out), overwrite, marker, tool
         self._check_out()
         self.out.parent.mkdir(parents=True, exist_ok=True)
@@ -69,7 +70,7 @@ class StagedDir:
         if out.is_dir() and any(out.iterdir()):
             if not self.overwrite:
                 raise DepthsegError(f"{out}: output folder exists and is not empty; pass --overwrite to replace it")
-            if not (out / self.marker).is_file():
+            if self.marker is not None and not (out / self.marker).is_file():
                 raise DepthsegError(f"{out}: not a {self.tool} output (no {self.marker}); refusing to replace it "
                                     f"even with --overwrite")
 
