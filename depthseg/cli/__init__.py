@@ -12,13 +12,14 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from depthseg.cli import add_gt, demo, depth, evaluate_depth, match_raw, synth, train_toy
+from depthseg.cli import add_gt, demo, depth, evaluate_depth, import_dc, match_raw, synth, train_toy
 from depthseg.errors import DepthsegError
 
 COMMANDS = {
     "synth": synth,
     "match-raw": match_raw,
     "add-gt": add_gt,
+    "import-dc": import_dc,
     "depth": depth,
     "evaluate-depth": evaluate_depth,
     "train-toy": train_toy,
