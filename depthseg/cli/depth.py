@@ -10,6 +10,7 @@ sources (spec NAME[:ARG][?KEY=VALUE&...]):
 example:
   depthseg depth --data kitti_rgbd --source sgbm --workers 2
   depthseg depth --data kitti_rgbd --source 'external:psmnet_out?kind=disparity' --name psmnet
+  depthseg depth --data kitti_dc --source sgbm --shard $SLURM_ARRAY_TASK_ID/8   # task 1..8 of a job array
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import argparse
 from pathlib import Path
 
 from depthseg.data.layout import SPLITS, DatasetLayout
+from depthseg.data.splits import parse_shard, shard_frames
 from depthseg.depth.generate import dataset_frames, write_depth_maps
 from depthseg.depth.registry import build_source
 from depthseg.depth.source import SourceSpec, check_folder_name
@@ -35,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "default external-<dirname>)")
     p.add_argument("--split", choices=("all", *SPLITS), default="all", help="frames to process (default all)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument("--shard", default=None, metavar="K/N",
+                   help="process shard K of N (1 <= K <= N) of the frames, e.g. one task of a job array: every N-th "
+                        "of the sorted ids from the K-th; N shards together write what one run writes")
     p.add_argument("--overwrite", action="store_true", help="recompute maps that exist")
 
 
@@ -50,6 +55,13 @@ def run(args: argparse.Namespace) -> int:
     source = build_source(spec)
     layout = DatasetLayout(args.data)
     ids = dataset_frames(layout, args.split)
-    summary = write_depth_maps(layout, source, ids, workers=args.workers, overwrite=args.overwrite)
-    print(f"depth {source.name}: {summary.written} written, {summary.skipped} kept (exist) in {summary.folder}")
+    shard = ""
+    if args.shard is not None:
+        k, n = parse_shard(args.shard)
+        total = len(ids)
+        ids = shard_frames(ids, k, n)
+        shard = f" (shard {k}/{n}: {len(ids)} of {total} frames)"
+    summary = write_depth_maps(layout, source, ids, workers=args.workers, overwrite=args.overwrite,
+                               sharded=args.shard is not None)
+    print(f"depth {source.name}{shard}: {summary.written} written, {summary.skipped} kept (exist) in {summary.folder}")
     return 0

@@ -28,7 +28,7 @@ from depthseg.data.layout import SPLITS, DatasetLayout
 from depthseg.depth.frame import load_frame
 from depthseg.depth.source import DepthSource, check_folder_name
 from depthseg.errors import DepthsegError, require_file
-from depthseg.io.atomic import atomic_write_json
+from depthseg.io.atomic import atomic_create_json, atomic_write_json
 from depthseg.io.depth_png import write_depth_png
 from depthseg.parallel import process_map
 
@@ -88,33 +88,44 @@ def _maps(folder: Path) -> list[Path]:
     return sorted(folder.glob("*.png")) if folder.is_dir() else []
 
 
-def prepare_folder(folder: Path, source: DepthSource, overwrite: bool) -> None:
+def prepare_folder(folder: Path, source: DepthSource, overwrite: bool, sharded: bool = False) -> None:
     """Make ``folder`` hold the maps of ``source``'s settings only, and write its record (see the module doc).
 
     Called before the first map is written, so an interrupted run leaves a folder whose record tells what its
-    maps are.
+    maps are. A new record is created exclusively, so of several runs starting on one new folder exactly one
+    writes it and the others check it. With ``sharded`` (one of several ``--shard`` runs that may be working on
+    the folder now) a record of other settings is never replaced and no map is ever removed, even with
+    ``overwrite``: a shard cannot know whether another shard has just written them.
 
     Raises:
-        DepthsegError: the folder holds maps of other (or unknown) settings and ``overwrite`` is off.
+        DepthsegError: the folder holds maps of other (or unknown) settings and ``overwrite`` is off (or
+            ``sharded``).
     """
     path = folder / SOURCE_RECORD
     record = source_record(source)
-    maps = _maps(folder)
+    maps = _maps(folder)  # before the record: a run writes its record before its first map
+    if not path.is_file() and not maps and atomic_create_json(path, record):
+        return
     if path.is_file():
         try:
             old = _settings(_read_record(path))
         except DepthsegError:
-            if maps and not overwrite:
+            if (maps or sharded) and not (overwrite and not sharded):
                 raise
             old = None
         if old == _settings(record):
             return  # the record keeps the version that started the folder
+        if sharded:
+            raise DepthsegError(f"{path}: the folder's maps are of other settings {old}; --shard never replaces "
+                                f"them (shards would race to empty the folder): run once without --shard "
+                                f"(--overwrite) or use another source name")
         if maps and not overwrite:
             raise DepthsegError(f"{path}: maps there were made with other settings {old} "
                                 f"(use --overwrite to replace them)")
-    elif maps and not overwrite:
+    elif maps and (sharded or not overwrite):
         raise DepthsegError(f"{folder}: holds {len(maps)} depth map(s) but no {SOURCE_RECORD}, so their settings are "
-                            f"unknown (use --overwrite to replace them)")
+                            f"unknown (use --overwrite{' in a run without --shard' if sharded else ''} to replace "
+                            f"them)")
     for m in maps:  # other or unknown settings, and --overwrite: the folder starts empty
         m.unlink()
     atomic_write_json(path, record)
@@ -134,7 +145,7 @@ def _run(root: Path, source: DepthSource, ids: list[str], workers: int) -> Itera
 
 
 def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequence[str], *, workers: int = 1,
-                     overwrite: bool = False, progress: bool = True) -> GenerateSummary:
+                     overwrite: bool = False, progress: bool = True, sharded: bool = False) -> GenerateSummary:
     """Write the source's map of every frame to ``OUT/depth/<source.name>/<id>.png`` (atomic writes).
 
     Frames whose map exists are skipped unless ``overwrite``. Before any work, every map the source
@@ -149,6 +160,8 @@ def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequ
         workers: worker processes (1 = in this process).
         overwrite: recompute maps that exist; replace a folder made with other settings.
         progress: show a tqdm progress bar.
+        sharded: ``frame_ids`` is one shard of several runs that may write the folder at the same time
+            (``--shard``): see :func:`prepare_folder`; a shard that fails leaves the record in place.
 
     Raises:
         DepthsegError: a missing input, image or calibration, an invalid folder name, or maps made with other
@@ -161,7 +174,7 @@ def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequ
                          hint=f"run `depthseg depth --source {name}` first")
     folder = layout.root / "depth" / source.name
     fresh = not folder.exists()
-    prepare_folder(folder, source, overwrite)
+    prepare_folder(folder, source, overwrite, sharded=sharded)
     todo = [f for f in frame_ids if overwrite or not layout.depth(source.name, f).is_file()]
     bar = tqdm(_run(layout.root, source, todo, workers), total=len(todo), desc=f"depth {source.name}",
                unit="frame", disable=None if progress else True)
@@ -169,7 +182,7 @@ def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequ
         for _ in bar:
             pass
     except BaseException:
-        if fresh and not _maps(folder):  # a run that failed before its first map leaves no folder behind
+        if fresh and not sharded and not _maps(folder):  # a run failing before its first map leaves no folder
             (folder / SOURCE_RECORD).unlink(missing_ok=True)
             try:
                 folder.rmdir()

@@ -61,6 +61,36 @@ def atomic_write_json(path: str | Path, obj: Any) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
+def atomic_create_json(path: str | Path, obj: Any) -> bool:
+    """Write ``obj`` as JSON to ``path`` only if nothing is there yet, atomically: the complete temporary file is
+    hard-linked into place, which fails if another process created ``path`` first.
+
+    Returns:
+        True if this call created the file, False if it existed (it is left as it was).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.fchmod(fd, 0o666 & ~_UMASK)
+        with os.fdopen(fd, "wb") as f:
+            f.write((json.dumps(obj, indent=2) + "\n").encode("utf-8"))
+            f.flush()
+            os.fsync(f.fileno())
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            return False
+        except OSError:  # a file system without hard links: a rename, checked first (a narrow race remains)
+            if path.exists():
+                return False
+            os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    fsync_dir(path.parent)
+    return True
+
+
 def atomic_write_png(path: str | Path, image: np.ndarray) -> Path:
     """Encode ``image`` as PNG (uint8 or uint16; 1, 3 or 4 channels, BGR order) and write it atomically."""
     ok, buf = cv2.imencode(".png", image)
