@@ -9,14 +9,16 @@
     OUT/semantic/<id>.png           train ids (uint8, 0..18, 255 = ignore)
     OUT/groundtruth/<id>.png        KITTI Depth Completion ground truth (``--depth-annotated``), when it exists
     OUT/dense/<id>.png              full-frame ground-truth depth (``--dense-depth``; the synthetic world has it)
-    OUT/calib/<id>.json             K, P2, P3, baseline, image size, source date/drive/frame
+    OUT/calib/<id>.json             K, P2, P3, baseline, image size, source date/drive/frame (:meth:`read_calib`)
     OUT/depth/<source>/<id>.png     depth maps of a depth source (``depthseg depth``)
     OUT/splits/{train,val}.txt      frame ids, one a line
     OUT/splits/val_drives.txt       the drives of the val frames, one a line (keep them out of depth training)
     OUT/splits/fold_<k>/{train,val,val_drives}.txt  drive-grouped k-fold splits (``--folds K``)
     OUT/manifest.json               every frame with its provenance, checks and outcome
 
-``<id>`` is the KITTI Semantics name, e.g. ``000002_10``.
+``<id>`` is the KITTI Semantics name, e.g. ``000002_10`` (``match-raw``), or ``<drive>_<frame>``, e.g.
+``2011_09_26_drive_0001_sync_0000000005`` (``import-dc``, which writes no ``semantic/``). ``add-gt`` adds
+``groundtruth/`` or ``dense/`` to an existing dataset.
 """
 
 from __future__ import annotations
