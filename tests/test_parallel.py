@@ -37,3 +37,14 @@ def test_workers_below_one_are_refused():
             check_workers(bad)
         with pytest.raises(DepthsegError):
             list(process_map(probe, [1], workers=bad))
+
+
+def test_depth_refuses_workers_0_as_match_raw_does(tmp_path, capsys):
+    from depthseg.cli import main
+
+    from .test_depth_cli import _dataset
+
+    layout, _ = _dataset(tmp_path)
+    assert main(["depth", "--data", str(layout.root), "--source", "ipbasic", "--workers", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "depthseg depth: error: --workers 0: must be at least 1"
+    assert not (layout.root / "depth").exists()
