@@ -59,6 +59,8 @@ def test_a_minimal_record_is_enough_and_bad_ones_name_the_file_and_key(tmp_path)
     _write(layout, "min", {"K": [[90, 0, 80], [0, 90, 24], [0, 0, 1]], "baseline": 0.54, "image_size": [160, 48]})
     c = layout.read_calib("min")
     assert c.P2 is None and c.source is None and c.image_size == (160, 48)
+    _write(layout, "floats", {"K": [[90, 0, 80], [0, 90, 24], [0, 0, 1]], "baseline": 0.54, "image_size": [160.0, 48]})
+    assert layout.read_calib("floats").image_size == (160, 48)
     good = {"K": [[90, 0, 80], [0, 90, 24], [0, 0, 1]], "baseline": 0.54, "image_size": [160, 48]}
     cases = {
         "nok": ({k: v for k, v in good.items() if k != "K"}, "calibration needs 'K'"),

@@ -151,7 +151,8 @@ class FrameCalib:
             raise DepthsegError(f"{path}: calibration 'baseline' {baseline} is not a positive length")
         size = record.get("image_size")
         if (not isinstance(size, (list, tuple)) or len(size) != 2
-                or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 and float(v).is_integer()
+                           for v in size)):
             raise DepthsegError(f"{path}: calibration 'image_size' must be [width, height] in whole pixels, "
                                 f"got {size!r}")
         src = record.get("source")
@@ -160,6 +161,6 @@ class FrameCalib:
             known = ("date", "drive", "frame")
             source = FrameSource(*(None if src.get(k) is None else str(src[k]) for k in known),
                                  details=MappingProxyType({k: v for k, v in src.items() if k not in known}))
-        return cls(K=K, baseline=baseline, image_size=(size[0], size[1]), P2=matrix("P2", (3, 4), False),
+        return cls(K=K, baseline=baseline, image_size=(int(size[0]), int(size[1])), P2=matrix("P2", (3, 4), False),
                    P3=matrix("P3", (3, 4), False), R_rect=matrix("R_rect", (3, 3), False),
                    velo_to_cam=matrix("velo_to_cam", (4, 4), False), source=source, path=str(path))

@@ -240,9 +240,13 @@ def import_frame(task: FrameTask, opts: ImportOptions, staging: Path) -> FrameRe
             record.checks, record.files = _import_dc_frame(task, opts, staging, written)
         else:
             record.checks, record.files = _import_selection_frame(task, opts, staging, written)
-    except (FrameError, KittiFormatError) as e:
-        record.outcome = e.outcome if isinstance(e, FrameError) else BAD
-        record.reason = e.reason if isinstance(e, FrameError) else str(e)
+    except (FrameError, KittiFormatError, PermissionError) as e:
+        if isinstance(e, FrameError):
+            record.outcome, record.reason = e.outcome, e.reason
+        elif isinstance(e, PermissionError):
+            record.outcome, record.reason = BAD, f"{e.filename}: {e.strerror}"
+        else:
+            record.outcome, record.reason = BAD, str(e)
         for p in written:  # a frame is in the dataset whole or not at all
             p.unlink(missing_ok=True)
     return record
