@@ -16,9 +16,10 @@ Depth Completion's full val drives: image, sparse map and ground truth from the 
 
 KITTI's bytes are never duplicated by default: files are hard-linked, or symlinked (absolute) where a hard link is
 impossible (another file system); ``copy`` copies. Files are checked by their PNG headers (16-bit depth, 8-bit
-images, one size a frame) rather than decoded, which keeps a run over 86k frames to file-system work. Bad input is handled as ``match-raw`` handles it: a
-frame that fails gets an outcome and a one-line reason in the manifest and the summary, ``strict`` stops at the
-first, the output is staged and published whole, and ``overwrite`` replaces only an earlier dataset.
+images, one size a frame) rather than decoded, which keeps a run over 86k frames to file-system work. Bad input is
+handled as ``match-raw`` handles it: a frame that fails gets an outcome and a one-line reason in the manifest and the
+summary, ``strict`` stops at the first, the output is staged and published whole, and ``overwrite`` replaces only an
+earlier dataset.
 """
 
 from __future__ import annotations
