@@ -29,6 +29,8 @@ train:
   checkpoint_every: 50
   keep_last: 2
   val_every: 50
+  monitor: val/rmse        # checkpoints/best.pt: the lowest validation RMSE (empty = off)
+  monitor_mode: min
   log_every: 10
   tensorboard: true
   progress: true

@@ -30,7 +30,8 @@ def test_overrides_may_follow_options_and_a_foreign_model_is_one_line(tmp_path, 
 
     cfg = str(REPO / "configs" / "toy.yaml")
     run = f"train.output_dir={tmp_path / 'run'}"
-    assert main(["train-toy", "--config", cfg, "--stop-after", "2", run, "train.steps=4", "train.progress=false"]) == 0
+    paused = main(["train-toy", "--config", cfg, "--stop-after", "2", run, "train.steps=4", "train.progress=false"])
+    assert paused == 3  # not 0: `train && evaluate` must not evaluate an unfinished run
     assert (tmp_path / "run" / "checkpoints").is_dir()
     capsys.readouterr()
     assert main(["train-toy", "--config", cfg, "--resume", "auto", run, "train.steps=4", "toy.hidden=16",

@@ -35,7 +35,8 @@ TOY_YAML = REPO / "configs" / "toy.yaml"
 
 def overrides(out: Path) -> list[str]:
     return [f"train.output_dir={out}", "train.progress=false", "train.device=cpu", f"train.steps={STEPS}",
-            "train.tensorboard=false", "train.checkpoint_every=0", "train.val_every=0", "toy.norm=none"]
+            "train.tensorboard=false", "train.checkpoint_every=0", "train.val_every=0", "train.monitor=",
+            "toy.norm=none"]
 
 
 def torchrun(out: Path, *extra: str) -> subprocess.CompletedProcess:
@@ -49,7 +50,8 @@ def test_two_gloo_processes_equal_one_process(tmp_path: Path) -> None:
     out = tmp_path / "ddp"
     # 10 steps = 2.5 epochs: the resumed half starts in the middle of an epoch on both ranks
     first = torchrun(out, "--stop-after", "10")
-    assert first.returncode == 0, first.stdout + first.stderr
+    # paused: each rank exits 3, which torchrun reports as a failed job (exit 1), so `train && evaluate` stops
+    assert first.returncode != 0 and "exitcode  : 3" in first.stderr, first.stdout + first.stderr
     assert [s for s, _ in ckpt.step_checkpoints(out)] == [10]
     second = torchrun(out, "--resume", "auto")
     assert second.returncode == 0, second.stdout + second.stderr

@@ -39,7 +39,7 @@ def test_pause_and_resume_is_bit_identical_poly(tmp_path: Path) -> None:
     full = run(toy_config(tmp_path / "full", TOY, steps=2 * K, schedule="poly", checkpoint_every=4))
     cfg = toy_config(tmp_path / "split", TOY, steps=2 * K, schedule="poly", checkpoint_every=4, workers=2)
     first = run(cfg, stop_after=K)
-    assert (first.status, first.step, first.epoch) == ("paused", K, 1) and first.exit_code == 0
+    assert (first.status, first.step, first.epoch) == ("paused", K, 1) and first.exit_code == 3
     state = ckpt.load_checkpoint(first.checkpoint)
     assert (state["step"], state["epoch"], state["sample_in_epoch"]) == (K, 1, 2 * 16)
     half = {k: v.clone() for k, v in first.model.state_dict().items()}

@@ -37,7 +37,7 @@ def test_nan_loss_through_the_command_line(tmp_path: Path, capsys: pytest.Captur
     out = tmp_path / "run"
     code = main(["train-toy", "--config", str(REPO / "configs" / "toy.yaml"), f"train.output_dir={out}",
                  "train.progress=false", "train.device=cpu", "train.steps=10", "toy.nan_at_step=3",
-                 "train.val_every=0", "train.tensorboard=false"])
+                 "train.val_every=0", "train.monitor=", "train.tensorboard=false"])
     assert code == 2
     err = capsys.readouterr().err
     assert "depthseg train-toy: error: non-finite loss at step 3" in err and "no checkpoint was written yet" in err
@@ -48,7 +48,7 @@ def test_sigterm_checkpoints_at_a_step_boundary_and_resumes_exactly(tmp_path: Pa
     out = tmp_path / "run"
     args = ["--config", str(REPO / "configs" / "toy.yaml"), f"train.output_dir={out}", "train.progress=false",
             "train.device=cpu", "train.schedule=constant", "train.checkpoint_every=0", "train.val_every=0",
-            "train.log_every=1", "train.tensorboard=false", "toy.dropout=0.2", "train.workers=2"]
+            "train.monitor=", "train.log_every=1", "train.tensorboard=false", "toy.dropout=0.2", "train.workers=2"]
     cmd = [PYTHON, "-m", "depthseg", "train-toy", *args]
     # its own session, so that the signal goes to the whole process group (loader workers included),
     # as a scheduler's or a terminal's does
@@ -92,10 +92,11 @@ class SignalAtValidation(ToyTask):
         super().__init__(cfg)
         self.at = at
 
-    def validate(self, model, ctx):
-        if ctx.step == self.at:
+    def validation_step(self, model, batch, metrics):
+        if self._step == self.at:  # the training steps taken so far
+            self.at = -1
             signal.raise_signal(signal.SIGTERM)
-        return super().validate(model, ctx)
+        super().validation_step(model, batch, metrics)
 
 
 def test_signal_between_epochs_stops_before_the_next_epoch(tmp_path: Path) -> None:

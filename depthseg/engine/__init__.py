@@ -18,15 +18,15 @@ from depthseg.engine.config import ConfigError, TrainConfig, load_config
 #: names re-exported from modules that import torch, loaded on first access.
 _LAZY = {
     "TOTAL": "depthseg.engine.task",
-    "StepContext": "depthseg.engine.task",
+    "InitSource": "depthseg.engine.checkpoint",
     "Task": "depthseg.engine.task",
     "FitResult": "depthseg.engine.trainer",
     "NonFiniteLossError": "depthseg.engine.trainer",
     "fit": "depthseg.engine.trainer",
 }
 
-__all__ = ["TOTAL", "ConfigError", "FitResult", "NonFiniteLossError", "StepContext", "Task", "TrainConfig",
-           "fit", "load_config"]
+__all__ = ["TOTAL", "ConfigError", "FitResult", "InitSource", "NonFiniteLossError", "Task", "TrainConfig", "fit",
+           "load_config"]
 
 
 def __getattr__(name: str) -> Any:

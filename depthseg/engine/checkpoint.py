@@ -11,19 +11,29 @@ to (or, where links are unsupported, a copy of) the newest. Each file is written
 (:func:`depthseg.io.atomic.atomic_write_bytes`): to a temporary name in the same folder, flushed and fsynced,
 renamed into place, and the folder fsynced, so a crash or SIGKILL at any moment leaves every previously written
 checkpoint intact.
+
+``best.pt`` (written when ``train.monitor`` is set) holds the weights of the best validation so far:
+``{"version", "step", "epoch", "model", "config", "monitor", "monitor_mode", "value", "metrics"}``, no optimiser
+state (it is for evaluation; resume from a step checkpoint).
+
+:class:`InitSource` and :func:`apply_init_source` copy weights from other checkpoints into a new model through an
+explicit key map (SSMA's stage 2 takes both stage-1 encoders), separate from resuming.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import os
 import re
 import shutil
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import torch
+from torch import nn
 
 from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_bytes, fsync_dir
@@ -32,6 +42,7 @@ from depthseg.io.atomic import atomic_write_bytes, fsync_dir
 CHECKPOINT_VERSION = 1
 CHECKPOINT_DIR = "checkpoints"
 LAST_NAME = "last.pt"
+BEST_NAME = "best.pt"
 _STEP_RE = re.compile(r"^step_(\d+)\.pt$")
 
 
@@ -126,6 +137,18 @@ def _load_failure_reason(e: BaseException) -> str:
     return f"{type(e).__name__}: {first}"
 
 
+def _torch_load(path: Path, map_location: str | torch.device) -> Any:
+    """``torch.load(path, weights_only=True)``; a missing or foreign file is a one-line DepthsegError."""
+    if not path.is_file():
+        raise DepthsegError(f"{path}: no such checkpoint")
+    try:
+        with warnings.catch_warnings():  # e.g. "Detected pickle protocol 4": the error below says it better
+            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # torch raises RuntimeError, UnpicklingError, EOFError, zipfile errors...
+        raise DepthsegError(f"{path}: not a depthseg checkpoint ({_load_failure_reason(e)})") from e
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Load a checkpoint with ``weights_only=True`` and check its version.
 
@@ -134,14 +157,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
             (``<path>: not a depthseg checkpoint (<reason>)``).
     """
     path = Path(path)
-    if not path.is_file():
-        raise DepthsegError(f"{path}: no such checkpoint")
-    try:
-        with warnings.catch_warnings():  # e.g. "Detected pickle protocol 4": the error below says it better
-            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
-            state = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # torch raises RuntimeError, UnpicklingError, EOFError, zipfile errors...
-        raise DepthsegError(f"{path}: not a depthseg checkpoint ({_load_failure_reason(e)})") from e
+    state = _torch_load(path, map_location)
     if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
         what = f"version {state.get('version')!r}" if isinstance(state, dict) and "version" in state else \
             f"a {type(state).__name__} without a version"
@@ -171,3 +187,103 @@ def load_resume(resume: str | Path | None, run_dir: str | Path) -> tuple[Path | 
         except DepthsegError:
             continue
     return None, None
+
+
+def save_best(run_dir: str | Path, state: dict[str, Any]) -> Path:
+    """Write ``state`` (weights, config, step, the monitored value) atomically as ``checkpoints/best.pt``."""
+    return atomic_torch_save(dict(state, version=CHECKPOINT_VERSION), Path(run_dir) / CHECKPOINT_DIR / BEST_NAME)
+
+
+# ------------------------------------------------------------------------------------ initialisation from others
+
+
+@dataclasses.dataclass(frozen=True)
+class InitSource:
+    """Weights copied from another checkpoint into a new model (a fresh start, not a resume).
+
+    Attributes:
+        path: a depthseg checkpoint (its ``model`` entry is read) or a file holding a plain state dict.
+        key_map: source-key prefix -> destination prefix, e.g. ``{"encoder.": "rgb_encoder."}`` (``""`` maps
+            every key). A source key takes the longest prefix it starts with; keys matching no prefix are
+            ignored.
+        strict: every mapped key must exist in the model with the same shape, and every prefix must match at
+            least one source key; otherwise keys that do not fit are skipped (and counted in the message).
+    """
+
+    path: str
+    key_map: Mapping[str, str]
+    strict: bool = True
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file, hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _source_state(path: Path) -> Mapping[str, torch.Tensor]:
+    """The state dict an init source holds: a depthseg checkpoint's ``model``, or a plain state dict."""
+    state = _torch_load(path, "cpu")
+    if isinstance(state, dict) and "version" in state:
+        return load_checkpoint(path)["model"]
+    if isinstance(state, dict) and state and all(isinstance(v, torch.Tensor) for v in state.values()):
+        return state
+    raise DepthsegError(f"{path}: init source is neither a depthseg checkpoint nor a state dict of tensors")
+
+
+def apply_init_source(model: nn.Module, source: InitSource, taken: dict[str, str] | None = None) -> dict[str, Any]:
+    """Copy the mapped weights of ``source`` into ``model`` in place.
+
+    Args:
+        model: the freshly built (unwrapped) model.
+        source: the file and its key map.
+        taken: destination key -> the file that set it, shared by the sources of one run (two sources writing the
+            same key is an error).
+
+    Returns:
+        ``{"path", "sha256", "tensors", "skipped"}`` for ``run.json``.
+
+    Raises:
+        DepthsegError: one line naming the file and the key: a missing file, a mapped key the model lacks or
+            whose shape differs (strict), a prefix that matches no key (strict), or a key set by two sources.
+    """
+    path = Path(source.path)
+    weights = _source_state(path)
+    own = model.state_dict()
+    taken = {} if taken is None else taken
+    prefixes = sorted(source.key_map, key=len, reverse=True)
+    used: set[str] = set()
+    copies: dict[str, tuple[str, torch.Tensor]] = {}
+    skipped = 0
+    for key, value in weights.items():
+        prefix = next((p for p in prefixes if key.startswith(p)), None)
+        if prefix is None:
+            continue
+        used.add(prefix)
+        dest = source.key_map[prefix] + key[len(prefix):]
+        problem = None
+        if dest not in own:
+            problem = f"key {key} -> {dest}: the model has no such key"
+        elif own[dest].shape != value.shape:
+            problem = (f"key {key} -> {dest}: shape {list(value.shape)} in the file, {list(own[dest].shape)} in "
+                       f"the model")
+        elif dest in taken:
+            raise DepthsegError(f"{path}: key {key} -> {dest}: already set from {taken[dest]}")
+        if problem is not None:
+            if source.strict:
+                raise DepthsegError(f"{path}: {problem} (InitSource strict=True)")
+            skipped += 1
+            continue
+        copies[dest] = (key, value)
+    unused = [p for p in source.key_map if p not in used]
+    if unused and source.strict:
+        raise DepthsegError(f"{path}: no key starts with {unused[0]!r} (key_map {dict(source.key_map)})")
+    with torch.no_grad():
+        for dest, (_, value) in copies.items():
+            own[dest].copy_(value)  # the state dict's tensors share storage with the parameters and buffers
+            taken[dest] = str(path)
+    return {"path": str(path), "sha256": file_sha256(path), "key_map": dict(source.key_map),
+            "tensors": len(copies), "skipped": skipped}

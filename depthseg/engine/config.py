@@ -63,6 +63,9 @@ class TrainConfig:
         checkpoint_every: steps between checkpoints (0 = only at the end and on interruption).
         keep_last: how many step checkpoints to keep (at least 1); ``last.pt`` always names the newest.
         val_every: steps between validations (0 = off); a validation also runs at the end when > 0.
+        monitor: the validation value that picks ``checkpoints/best.pt``, e.g. ``val/miou`` (empty = no best
+            checkpoint); needs ``val_every > 0``.
+        monitor_mode: ``max`` (higher is better, e.g. mIoU) or ``min`` (e.g. RMSE).
         log_every: steps between scalar log rows (averages over the interval).
         tensorboard: also write TensorBoard events when the ``tensorboard`` package is importable.
         progress: show a tqdm bar on rank 0.
@@ -97,6 +100,8 @@ class TrainConfig:
     checkpoint_every: int = 1000
     keep_last: int = 1
     val_every: int = 0
+    monitor: str = ""
+    monitor_mode: Literal["max", "min"] = "max"
     log_every: int = 50
     tensorboard: bool = True
     progress: bool = True
@@ -116,6 +121,10 @@ class TrainConfig:
             (self.checkpoint_every >= 0, "train.checkpoint_every: must be >= 0"),
             (self.keep_last >= 1, "train.keep_last: must be >= 1"),
             (self.val_every >= 0, "train.val_every: must be >= 0"),
+            (not self.monitor or self.monitor.startswith("val/"),
+             f"train.monitor: {self.monitor!r} is not a validation value (e.g. val/miou; empty = off)"),
+            (not self.monitor or self.val_every > 0,
+             f"train.monitor: {self.monitor} needs train.val_every > 0 (or train.monitor= to turn it off)"),
             (self.log_every >= 1, "train.log_every: must be >= 1"),
         ]
         for ok, message in checks:
@@ -288,8 +297,19 @@ def _strip_key(message: str, key: str) -> str:
     return message[len(key) + 2:] if message.startswith(f"{key}: ") else message
 
 
+def _is_text(tp: Any) -> bool:
+    """True for ``str`` and a ``Literal`` of strings: fields whose override is taken as written."""
+    if tp is str:
+        return True
+    return typing.get_origin(tp) is Literal and all(isinstance(a, str) for a in typing.get_args(tp))
+
+
 def apply_overrides(cls: type, data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    """Apply ``key.sub=value`` overrides (values parsed as YAML scalars or flow lists) to nested data.
+    """Apply ``key.sub=value`` overrides to nested data.
+
+    The value of a ``str`` (or string ``Literal``) field is the text as written, so ``train.output_dir=off``
+    and ``=2024-01-01`` stay strings (YAML 1.1 would read a bool and a date). Other values are parsed as YAML
+    scalars or flow lists (``train.lr=1e-3``, ``train.betas=[0.9, 0.99]``).
 
     Raises:
         ConfigError: an override without ``=``, with an unknown key, or with a value that is not YAML or not of
@@ -303,7 +323,7 @@ def apply_overrides(cls: type, data: dict[str, Any], overrides: Sequence[str]) -
             raise ConfigError(f"override {item!r}: expected KEY=VALUE, e.g. train.lr=1e-3")
         tp = _schema_type(cls, key)
         try:
-            value = yaml.safe_load(text) if text.strip() else ""
+            value = text.strip() if _is_text(tp) or not text.strip() else yaml.safe_load(text)
         except yaml.YAMLError as e:
             raise ConfigError(f"override {key}: value {text!r} is not a YAML scalar") from e
         try:

@@ -6,6 +6,7 @@ RNG states are stored as tensors and primitives only, so that checkpoints load w
 from __future__ import annotations
 
 import hashlib
+import os
 import random
 from typing import Any
 
@@ -14,6 +15,10 @@ import torch
 from torch.utils.data import Dataset
 
 from depthseg.engine.signals import shield_worker
+from depthseg.errors import DepthsegError
+
+#: the cuBLAS workspace settings PyTorch accepts as deterministic.
+CUBLAS_DETERMINISTIC = (":4096:8", ":16:8")
 
 
 def derive_seed(*parts: int | str) -> int:
@@ -47,10 +52,12 @@ class SeededSamples(Dataset):
     """A dataset wrapper that makes each sample's random augmentation a function of (seed, epoch, index).
 
     The sampler (:class:`depthseg.engine.sampling.ResumableSampler`) yields ``(index, sample_seed)`` keys;
-    before reading sample ``index`` this wrapper seeds ``random``, NumPy and torch with ``sample_seed`` and
-    restores the caller's generator states afterwards. A sample's augmentation therefore does not depend on
-    the number of workers, the world size, or where in an epoch a resumed run starts, which is what makes
-    resumption exact with worker processes.
+    before reading sample ``index`` this wrapper seeds ``random``, NumPy and torch's CPU generator with
+    ``sample_seed`` and restores the caller's generator states afterwards. CUDA generators are left alone
+    (``torch.manual_seed`` would reseed every one of them for each sample, resetting the GPU's random stream in
+    the training process): a dataset's augmentation draws on the CPU. A sample's augmentation therefore does not
+    depend on the number of workers, the world size, or where in an epoch a resumed run starts, which is what
+    makes resumption exact with worker processes.
 
     Args:
         dataset: a map-style dataset whose ``__getitem__`` may draw from ``random``, ``np.random`` or torch.
@@ -68,7 +75,7 @@ class SeededSamples(Dataset):
         try:
             random.seed(seed)
             np.random.seed(seed % (1 << 32))
-            torch.manual_seed(seed)
+            torch.default_generator.manual_seed(seed)  # the CPU generator only
             return self.dataset[index]
         finally:
             random.setstate(py_state)
@@ -100,3 +107,29 @@ def set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def deterministic_cuda_setup() -> bool:
+    """Make cuBLAS deterministic for ``train.deterministic`` on CUDA, or explain why it cannot be.
+
+    cuBLAS reads ``CUBLAS_WORKSPACE_CONFIG`` when PyTorch first uses it; with deterministic algorithms on and the
+    variable unset, PyTorch fails at the first matrix product. When CUDA has not started in this process the
+    variable is set here (to ``:4096:8``); when it has, it may be too late, so that is an error.
+
+    Returns:
+        True when this call set the variable (the caller says so).
+
+    Raises:
+        DepthsegError: the variable holds another value, or is unset after CUDA started.
+    """
+    value = os.environ.get("CUBLAS_WORKSPACE_CONFIG")
+    if value in CUBLAS_DETERMINISTIC:
+        return False
+    if value is not None:
+        raise DepthsegError(f"train.deterministic on CUDA: CUBLAS_WORKSPACE_CONFIG={value} is not deterministic "
+                            f"(use {CUBLAS_DETERMINISTIC[0]} or {CUBLAS_DETERMINISTIC[1]})")
+    if torch.cuda.is_initialized():
+        raise DepthsegError(f"train.deterministic on CUDA: set CUBLAS_WORKSPACE_CONFIG={CUBLAS_DETERMINISTIC[0]} "
+                            f"before the process starts (CUDA was already in use when training began)")
+    os.environ["CUBLAS_WORKSPACE_CONFIG"] = CUBLAS_DETERMINISTIC[0]
+    return True

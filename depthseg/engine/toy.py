@@ -16,9 +16,10 @@ import torch
 import torch.nn.functional as F  # noqa: N812 (the PyTorch convention)
 from torch import nn
 from torch.utils.data import Dataset
+from torchmetrics import MeanSquaredError, Metric
 
 from depthseg.engine.config import TrainConfig
-from depthseg.engine.task import TOTAL, StepContext
+from depthseg.engine.task import TOTAL
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,8 +100,14 @@ class ToyTask:
             mse = mse * math.nan
         return {TOTAL: mse, "mse": mse.detach(), "l1": l1}
 
-    def validate(self, model: nn.Module, ctx: StepContext) -> dict[str, float]:
-        data = ToyRegression(self.cfg.val_samples, self.cfg.inputs, 0.0, self.cfg.data_seed + 1)
-        pred = model(data.x.to(ctx.dist.device))
-        mse = F.mse_loss(pred, data.y.to(ctx.dist.device)).item()
-        return {"mse": mse, "rmse": math.sqrt(mse)}
+    def val_dataset(self) -> Dataset:
+        return ToyRegression(self.cfg.val_samples, self.cfg.inputs, 0.0, self.cfg.data_seed + 1)
+
+    def val_metrics(self) -> dict[str, Metric]:
+        return {"mse": MeanSquaredError(), "rmse": MeanSquaredError(squared=False)}
+
+    def validation_step(self, model: nn.Module, batch: Mapping[str, torch.Tensor],
+                        metrics: Mapping[str, Metric]) -> None:
+        pred = model(batch["x"])
+        for metric in metrics.values():
+            metric.update(pred, batch["y"])
