@@ -139,3 +139,18 @@ def test_a_yaml_syntax_error_names_line_and_column(tmp_path: Path) -> None:
     bad.write_text("train:\n  lr: [1, 2\n")
     with pytest.raises(ConfigError, match=r"bad.yaml: not valid YAML \(line 3, column 1: expected ','"):
         load_config(ToyConfig, bad)
+
+
+def test_string_overrides_are_taken_as_written(tmp_path: Path) -> None:
+    # YAML 1.1 would read "off" as False and 2024-01-01 as a date; a str field takes the text
+    path = write(tmp_path, "")
+    for text in ("off", "2024-01-01", "null", "1e3", "yes"):
+        cfg = load_config(ToyConfig, path, [f"train.output_dir={text}"])
+        assert cfg.train.output_dir == text
+    cfg = load_config(ToyConfig, path, ["train.monitor=", "train.monitor_mode=min", "toy.norm=none"])
+    assert (cfg.train.monitor, cfg.train.monitor_mode, cfg.toy.norm) == ("", "min", "none")
+    with pytest.raises(ConfigError, match="override train.optimizer=off: expected one of 'sgd', 'adam', 'adamw', "
+                                          "got str 'off'"):
+        load_config(ToyConfig, path, ["train.optimizer=off"])
+    cfg = load_config(ToyConfig, path, ["train.lr=1e-3", "train.sync_bn=true", "train.betas=[0.5, 0.6]"])
+    assert (cfg.train.lr, cfg.train.sync_bn, cfg.train.betas) == (1e-3, True, (0.5, 0.6))  # others stay YAML

@@ -71,3 +71,34 @@ def test_to_device_walks_batch_records() -> None:
     assert isinstance(moved["p"], Pair) and moved["p"].a.is_meta and moved["p"].b[0].is_meta
     assert isinstance(moved["r"], Batch) and moved["r"].rgb.is_meta and moved["r"].meta["k"].is_meta
     assert moved["n"] == 3
+
+
+class Counted(torch.Tensor):
+    """A tensor that counts the reads that copy it to the host (a device sync on CUDA)."""
+
+    reads = 0
+    READS = {torch.Tensor.item, torch.Tensor.tolist, torch.Tensor.__float__, torch.Tensor.__bool__,
+             torch.Tensor.__int__, torch.Tensor.numpy, torch.Tensor.cpu}
+
+    @classmethod
+    def __torch_function__(cls, func, types, args=(), kwargs=None):
+        if func in cls.READS:
+            Counted.reads += 1
+        return super().__torch_function__(func, types, args, kwargs or {})
+
+
+class Probe(ToyTask):
+    def training_step(self, model, batch):
+        terms = super().training_step(model, batch)
+        return {**terms, "probe": terms["mse"].as_subclass(Counted)}
+
+
+def test_loss_terms_are_read_back_only_at_log_every(tmp_path: Path) -> None:
+    cfg = toy_config(tmp_path, steps=8, log_every=4)
+    Counted.reads = 0
+    fit(Probe(cfg.toy), cfg, log=lambda m: None)
+    assert Counted.reads == 2  # one read per log row, not one per step
+    rows = read_scalars(tmp_path / "scalars.csv")
+    probe = [(s, v) for s, n, v in rows if n == "train/probe"]
+    mse = [(s, v) for s, n, v in rows if n == "train/mse"]
+    assert [s for s, _ in probe] == [4, 8] and [v for _, v in probe] == pytest.approx([v for _, v in mse])

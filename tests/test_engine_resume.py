@@ -131,3 +131,53 @@ def test_an_epoch_without_a_batch_is_an_error_not_a_loop(tmp_path: Path, monkeyp
     cfg = toy_config(tmp_path, steps=4)
     with time_limit(30), pytest.raises(DepthsegError, match="epoch 0 yielded no batch from sample 0 of 64"):
         run(cfg)
+
+
+class TwoGroups(ToyTask):
+    """An SSMA-like split: the first layer trains at a tenth of the rate, without weight decay."""
+
+    def param_groups(self, model):
+        first = list(model[0].parameters())
+        rest = [p for p in model.parameters() if all(p is not q for q in first)]
+        return [{"params": rest, "name": "head"}, {"params": first, "lr_scale": 0.1, "weight_decay": 0.0}]
+
+
+@pytest.mark.parametrize("optimizer", ["sgd", "adam"])
+def test_resume_applies_changed_optimiser_settings(tmp_path: Path, optimizer: str) -> None:
+    old = dict(lr=0.05, momentum=0.9, weight_decay=1e-4, betas=(0.9, 0.999), eps=1e-8)
+    new = dict(lr=0.001, momentum=0.5, weight_decay=1e-2, betas=(0.8, 0.99), eps=1e-6)
+    cfg = toy_config(tmp_path, steps=8, schedule="poly", optimizer=optimizer, **old)
+    first = fit(TwoGroups(cfg.toy), cfg, stop_after=4, log=lambda m: None)
+    assert first.status == "paused"
+    messages: list[str] = []
+    cfg = toy_config(tmp_path, steps=8, schedule="poly", optimizer=optimizer, **new)
+    result = fit(TwoGroups(cfg.toy), cfg, resume="auto", log=messages.append)
+    line, = [m for m in messages if m.startswith("resume: optimiser settings come from the config")]
+    assert "lr 0.05 -> 0.001 (head)" in line and "lr 0.005 -> 0.0001 (group1)" in line, line
+    assert "weight_decay 0.0001 -> 0.01 (head)" in line, line  # group1 keeps its own 0.0
+    if optimizer == "sgd":
+        assert "momentum 0.9 -> 0.5" in line and "betas" not in line, line
+    else:
+        assert "betas (0.9, 0.999) -> (0.8, 0.99)" in line and "eps 1e-08 -> 1e-06" in line, line
+    state = ckpt.load_checkpoint(result.checkpoint)
+    groups = state["optimizer"]["param_groups"]
+    assert [g["initial_lr"] for g in groups] == pytest.approx([0.001, 0.0001])
+    assert state["scheduler"]["base_lrs"] == pytest.approx([0.001, 0.0001])
+    assert [g["weight_decay"] for g in groups] == [0.01, 0.0]
+    if optimizer == "sgd":
+        assert [g["momentum"] for g in groups] == [0.5, 0.5]
+    else:
+        assert [tuple(g["betas"]) for g in groups] == [(0.8, 0.99)] * 2 and [g["eps"] for g in groups] == [1e-6] * 2
+    # the rates trained with after the resume: the new base rate times the poly factor of each step
+    rows = read_scalars(tmp_path / "scalars.csv")
+    for name, base in (("lr/head", 0.001), ("lr/group1", 0.0001)):
+        lrs = {s: v for s, n, v in rows if n == name}
+        assert [lrs[s] for s in (5, 6, 7, 8)] == pytest.approx(
+            [base * lr_factor(s - 1, schedule="poly", total_steps=8) for s in (5, 6, 7, 8)], rel=1e-9)
+
+
+def test_resume_refuses_another_optimiser(tmp_path: Path) -> None:
+    run(toy_config(tmp_path, steps=4, optimizer="sgd"), stop_after=2)
+    with pytest.raises(DepthsegError, match="train.optimizer sgd -> adam: a resume cannot continue another "
+                                            "optimiser's state"):
+        run(toy_config(tmp_path, steps=4, optimizer="adam"), resume="auto")

@@ -1,13 +1,17 @@
-"""The resumable distributed sampler and per-sample seeding."""
+"""The resumable distributed sampler, per-sample seeding (CPU generator only), deterministic cuBLAS."""
 
 from __future__ import annotations
 
+import os
+
+import pytest
 import torch
 from torch.utils.data import DataLoader, DistributedSampler
 
 from depthseg.engine.sampling import ResumableSampler
-from depthseg.engine.seeding import SeededSamples, derive_seed
+from depthseg.engine.seeding import SeededSamples, derive_seed, deterministic_cuda_setup
 from depthseg.engine.toy import ToyRegression
+from depthseg.errors import DepthsegError
 
 
 def test_two_ranks_cover_the_single_process_batches() -> None:
@@ -80,3 +84,30 @@ def test_scalar_log_drops_rows_after_the_resumed_step(tmp_path) -> None:
     log.close()
     assert read_scalars(tmp_path / "scalars.csv") == [(1, "train/total", 0.1), (2, "train/total", 0.2),
                                                       (3, "train/total", 0.33)]
+
+
+def test_seeded_samples_leave_cuda_generators_alone(monkeypatch) -> None:
+    # torch.manual_seed reseeds every CUDA generator as well (queued when CUDA is not started yet): on a GPU each
+    # sample would reset the training process's GPU random stream
+    calls: list[int] = []
+    monkeypatch.setattr(torch.cuda, "manual_seed_all", lambda seed: calls.append(seed))
+    monkeypatch.setattr(torch.cuda, "manual_seed", lambda seed: calls.append(seed))
+    data = SeededSamples(ToyRegression(4, 2, jitter=0.5, seed=0))
+    first = data[(1, 77)]["x"]
+    assert torch.equal(first, data[(1, 77)]["x"]) and not torch.equal(first, data[(1, 78)]["x"])
+    assert calls == []
+
+
+def test_deterministic_cuda_sets_or_requires_the_cublas_workspace(monkeypatch) -> None:
+    monkeypatch.delenv("CUBLAS_WORKSPACE_CONFIG", raising=False)
+    monkeypatch.setattr(torch.cuda, "is_initialized", lambda: False)
+    assert deterministic_cuda_setup() is True  # CUDA not started yet: set here, in time for cuBLAS
+    assert os.environ["CUBLAS_WORKSPACE_CONFIG"] == ":4096:8"
+    assert deterministic_cuda_setup() is False  # already right
+    monkeypatch.setenv("CUBLAS_WORKSPACE_CONFIG", ":0:0")
+    with pytest.raises(DepthsegError, match="CUBLAS_WORKSPACE_CONFIG=:0:0 is not deterministic"):
+        deterministic_cuda_setup()
+    monkeypatch.delenv("CUBLAS_WORKSPACE_CONFIG")
+    monkeypatch.setattr(torch.cuda, "is_initialized", lambda: True)
+    with pytest.raises(DepthsegError, match="set CUBLAS_WORKSPACE_CONFIG=:4096:8 before the process starts"):
+        deterministic_cuda_setup()

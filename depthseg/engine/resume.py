@@ -125,11 +125,19 @@ def _plain(v: Any) -> Any:
     return tuple(v) if isinstance(v, list) else v
 
 
+def _show(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, tuple):
+        return "(" + ", ".join(map(_show, v)) + ")"
+    return repr(v)
+
+
 def _describe(changes: Mapping[tuple[str, Any, Any], list[str]], groups: int) -> str:
     parts = []
     for (key, old, new), names in changes.items():
         where = "" if len(names) == groups else f" ({', '.join(names)})"
-        parts.append(f"{key} {old!r} -> {new!r}{where}")
+        parts.append(f"{key} {_show(old)} -> {_show(new)}{where}")
     return ", ".join(parts)
 
 
