@@ -82,7 +82,7 @@ AGREE = textwrap.dedent("""
     import torch.distributed as dist
     from depthseg.engine import checkpoint as ckpt
     from depthseg.engine.distributed import DistInfo
-    from depthseg.engine.trainer import agree_on_resume
+    from depthseg.engine.resume import agree_on_resume
     from depthseg.errors import DepthsegError
 
     rank, tmp = int(sys.argv[1]), Path(sys.argv[2])

@@ -1,8 +1,9 @@
 """Train the engine's toy regression task: a smoke test of a machine or cluster set-up in seconds.
 
 It runs the real engine (process group, DistributedDataParallel, sampler, checkpoints, logs, signals) on a
-model of a few hundred parameters and synthetic data. Exit status: 0 when finished, 130/143 after a clean
-checkpoint on SIGINT/SIGTERM (continue with --resume auto), 2 on a user error or a non-finite loss.
+model of a few hundred parameters and synthetic data. Exit status: 0 when finished, 3 when paused by
+--stop-after, 130/143 after a clean checkpoint on SIGINT/SIGTERM (continue either with --resume auto), 2 on a
+user error or a non-finite loss.
 
 examples:
   depthseg train-toy --config configs/toy.yaml train.output_dir=runs/toy

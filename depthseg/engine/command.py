@@ -27,11 +27,16 @@ def add_training_arguments(p: argparse.ArgumentParser, default_config: str | Non
     p.add_argument("--resume", default=None, metavar="PATH|auto",
                    help="continue from a checkpoint; 'auto' takes the run's newest one or starts fresh")
     p.add_argument("--stop-after", type=int, default=None, metavar="N",
-                   help="checkpoint and exit 0 after N steps of this invocation (for time-limited jobs)")
+                   help="checkpoint and exit 3 ('paused', not 0: `train && evaluate` stops) after N steps of this "
+                        "invocation (for time-limited jobs; continue with --resume auto)")
 
 
 def run_training(args: argparse.Namespace, config_cls: type[C], make_task: Callable[[C], Any]) -> int:
-    """Load the config, build the task, train; returns the exit status (0, or 128 + signal if interrupted)."""
+    """Load the config, build the task, train; returns the exit status.
+
+    0: the run is complete; 3: paused by ``--stop-after`` (checkpoint written); 128 + signal (130, 143): stopped by
+    SIGINT/SIGTERM after a checkpoint. (User errors and a non-finite loss are exit 2, from ``depthseg.cli``.)
+    """
     from depthseg.engine.trainer import fit  # imports torch: only when a command really trains
 
     config = load_config(config_cls, args.config, args.overrides)
