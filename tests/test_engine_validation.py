@@ -75,7 +75,7 @@ class DictToy(ToyTask):
 
 
 def test_validation_values_equal_a_direct_evaluation(tmp_path: Path) -> None:
-    cfg = toy_config(tmp_path, {"val_samples": 37}, steps=4, val_every=2)  # 37: a last batch of 5
+    cfg = toy_config(tmp_path, {"val_samples": 37}, steps=4, val_every=2, workers=1)  # 37: a last batch of 5
     result = quiet(DictToy(cfg.toy), cfg)
     data = ToyRegression(37, 4, 0.0, cfg.toy.data_seed + 1)
     model = result.model.eval()

@@ -22,6 +22,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
 from torchmetrics import Metric
 
+from depthseg.engine.seeding import worker_init_fn
 from depthseg.errors import DepthsegError
 
 
@@ -45,9 +46,14 @@ class ShardSampler(Sampler[int]):
 
 def val_loader(dataset: Dataset, *, rank: int, world_size: int, batch_size: int, workers: int,
                collate_fn: Callable | None, pin_memory: bool) -> DataLoader:
-    """This rank's validation loader: its shard in order, the last batch possibly smaller."""
-    return DataLoader(dataset, batch_size=batch_size, sampler=ShardSampler(len(dataset), rank, world_size),  # type: ignore[arg-type]
-                      num_workers=workers, collate_fn=collate_fn, pin_memory=pin_memory, drop_last=False)
+    """This rank's validation loader: its shard in order, the last batch possibly smaller.
+
+    Its workers are shielded from the job-wide SIGINT/SIGTERM like the training loader's, so that a signal during
+    a validation still ends in a checkpoint.
+    """
+    sampler = ShardSampler(len(dataset), rank, world_size)  # type: ignore[arg-type]
+    return DataLoader(dataset, batch_size=batch_size, sampler=sampler, num_workers=workers, collate_fn=collate_fn,
+                      pin_memory=pin_memory, drop_last=False, worker_init_fn=worker_init_fn)
 
 
 def check_metrics(metrics: Any, task_name: str) -> dict[str, Metric]:
