@@ -116,6 +116,8 @@ def test_strict_errors_name_the_file_and_the_key(tmp_path: Path) -> None:
             apply_init_source(Fusion(), InitSource(str(rgb), key_map))
         text = str(e.value)
         assert text.startswith(f"{rgb}: ") and message in text and "\n" not in text, text
+    with pytest.raises(DepthsegError, match="InitSource with an empty key_map copies nothing"):
+        apply_init_source(Fusion(), InitSource(str(rgb), {}))
     with pytest.raises(DepthsegError, match="no such checkpoint"):
         apply_init_source(Fusion(), InitSource(str(tmp_path / "missing.pt"), {"": ""}))
     # strict=False skips what does not fit and counts it

@@ -251,6 +251,8 @@ def apply_init_source(model: nn.Module, source: InitSource, taken: dict[str, str
             whose shape differs (strict), a prefix that matches no key (strict), or a key set by two sources.
     """
     path = Path(source.path)
+    if not source.key_map:
+        raise DepthsegError(f"{path}: InitSource with an empty key_map copies nothing (use {{'': ''}} for all keys)")
     weights = _source_state(path)
     own = model.state_dict()
     taken = {} if taken is None else taken

@@ -636,9 +636,9 @@ def fit(task: object, config: Any, *, resume: str | Path | None = None, stop_aft
             run.restore_rng(state)
         start_step = run.step
         with StopRequest() as stop:
-            while run.running:
+            while run.running:  # each epoch: train, validating and saving at their intervals
                 run.train_epoch(stop, stop_after, start_step)
-        return run.finish()
+        return run.finish()  # the last validation, then the last checkpoint
     except BaseException as e:
         run.record_failure(e)
         raise
