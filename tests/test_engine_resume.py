@@ -181,3 +181,20 @@ def test_resume_refuses_another_optimiser(tmp_path: Path) -> None:
     with pytest.raises(DepthsegError, match="train.optimizer sgd -> adam: a resume cannot continue another "
                                             "optimiser's state"):
         run(toy_config(tmp_path, steps=4, optimizer="adam"), resume="auto")
+
+
+def test_validation_and_best_checkpoint_keep_resumption_exact(tmp_path: Path) -> None:
+    # validations (at steps 3, 6, 9, 12) draw no random numbers from the training's streams, and a resume carries
+    # the best value on: the split run ends with the full run's weights, logs and best.pt
+    kw = dict(steps=2 * K, schedule="poly", val_every=3, monitor="val/rmse", monitor_mode="min")
+    full = run(toy_config(tmp_path / "full", TOY, **kw))
+    cfg = toy_config(tmp_path / "split", TOY, **kw)
+    assert run(cfg, stop_after=K - 1).status == "paused"  # stops at step 5, between two validations
+    second = run(cfg, resume="auto")
+    assert_identical(full.model.state_dict(), second.model.state_dict())
+    strip = lambda rs: [(s, n, v) for s, n, v in rs if n != "train/steps_per_s"]  # noqa: E731
+    assert strip(read_scalars(tmp_path / "split" / "scalars.csv")) == strip(read_scalars(tmp_path / "full" /
+                                                                                          "scalars.csv"))
+    best_full, best_split = (ckpt.load_checkpoint(r.best) for r in (full, second))
+    assert (best_full["step"], best_full["value"]) == (best_split["step"], best_split["value"])
+    assert_identical(best_full["model"], best_split["model"])
