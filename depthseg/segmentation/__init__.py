@@ -1,0 +1,1 @@
+"""Semantic segmentation: datasets, training tasks, evaluation."""

@@ -1,0 +1,200 @@
+"""Score segmentations of a dataset split (``depthseg evaluate-seg``): metrics.json, tables, saved predictions.
+
+The core, :func:`evaluate_predictions`, takes frames that already hold a prediction (:class:`EvalFrame`), so it is
+tested with hand-made maps; :func:`dataset_frames_for` reads labels and lidar from a dataset and asks a predictor
+(the checkpoint glue of :mod:`depthseg.segmentation.inference`) for each frame's prediction.
+
+``DIR/metrics.json`` (fractions 0..1; ``None``/null where a score is undefined)::
+
+    {"kind": "depthseg evaluate-seg", "version": 1,
+     "checkpoint": str | null, "data": str (absolute), "split": str, "depth": source folder | null,
+     "encoding": str | null, "num_classes": 19, "ignore_index": 255, "class_names": [19 names],
+     "miou": float, "pixel_accuracy": float, "iou": {name: float | null}, "excluded": [names], "pixels": int,
+     "confusion": [[int] * 19] * 19 (rows ground truth, columns prediction),
+     "regions": {"upper": {same keys + "miou_populated", "populated"}, "lower": {...}} | null (no lidar),
+     "frames": [ids], "predictions": "pred" | null}
+
+With ``save_predictions``: ``DIR/pred/<id>.png`` (train ids, uint8, the size of the label) and
+``DIR/pred_color/<id>.png`` (Cityscapes palette).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from depthseg.data.layout import DatasetLayout
+from depthseg.depth.regions import upper_scene_mask
+from depthseg.errors import DepthsegError, KittiFormatError
+from depthseg.io.atomic import atomic_write_png
+from depthseg.io.depth_png import read_depth_png
+from depthseg.io.images import read_png_unchanged
+from depthseg.io.labels import IGNORE_INDEX, NUM_CLASSES, TRAIN_CLASS_NAMES, colorize_train_ids
+from depthseg.segmentation.metrics import REGION_NAMES, SegMetrics
+
+KIND = "depthseg evaluate-seg"
+VERSION = 1
+MARKER = "metrics.json"  # every evaluation folder holds it: the only kind of folder --overwrite replaces
+PRED_DIR, PRED_COLOR_DIR = "pred", "pred_color"
+
+
+@dataclass(frozen=True)
+class EvalFrame:
+    """One scored frame.
+
+    Attributes:
+        frame_id: dataset id, e.g. ``000002_10``.
+        pred: ``[H, W]`` predicted train ids (0..C-1).
+        label: ``[H, W]`` ground-truth train ids, 255 = ignore.
+        upper: ``[H, W] bool`` upper-scene mask (above the lidar's top line), None without lidar.
+    """
+
+    frame_id: str
+    pred: np.ndarray
+    label: np.ndarray
+    upper: np.ndarray | None = None
+
+
+def evaluate_predictions(frames: Iterable[EvalFrame], num_classes: int = NUM_CLASSES,
+                         class_names: Sequence[str] | None = None,
+                         on_frame: Callable[[EvalFrame], None] | None = None) -> dict:
+    """Accumulate the frames' confusion matrices and score them.
+
+    Args:
+        frames: the frames, each once.
+        num_classes, class_names: as :class:`SegMetrics`.
+        on_frame: called with each frame after it is scored (e.g. to save its prediction).
+
+    Returns:
+        :meth:`SegMetrics.summary` plus ``"frames"`` (the ids in order).
+    """
+    metric = SegMetrics(num_classes=num_classes, ignore_index=IGNORE_INDEX, class_names=class_names)
+    ids: list[str] = []
+    for frame in frames:
+        pred, label = np.asarray(frame.pred), np.asarray(frame.label)
+        if pred.shape != label.shape:
+            raise DepthsegError(f"frame {frame.frame_id}: prediction {pred.shape} and label {label.shape} differ "
+                                f"in size")
+        upper = None if frame.upper is None else torch.from_numpy(np.asarray(frame.upper, dtype=bool))[None]
+        try:
+            metric.update(torch.from_numpy(pred.astype(np.int64))[None],
+                          torch.from_numpy(label.astype(np.int64))[None], upper)
+        except ValueError as e:
+            raise DepthsegError(f"frame {frame.frame_id}: {e}") from None
+        ids.append(frame.frame_id)
+        if on_frame is not None:
+            on_frame(frame)
+    if not ids:
+        raise DepthsegError("no frame to evaluate")
+    if len(set(ids)) != len(ids):
+        raise DepthsegError("a frame id was scored twice")
+    try:
+        result = metric.summary()
+    except ValueError as e:  # frames with and frames without lidar
+        raise DepthsegError(str(e)) from None
+    result["frames"] = ids
+    return result
+
+
+def evaluation_record(result: dict, *, data: str | Path | None, split: str | None, checkpoint: str | Path | None,
+                      depth: str | None, encoding: str | None, predictions: bool,
+                      class_names: Sequence[str] = TRAIN_CLASS_NAMES) -> dict:
+    """``metrics.json``'s content: :func:`evaluate_predictions`' result with what the report needs to find the
+    images, labels and depth maps again."""
+    record = {
+        "kind": KIND,
+        "version": VERSION,
+        "checkpoint": None if checkpoint is None else str(Path(checkpoint).resolve()),
+        "data": None if data is None else str(Path(data).resolve()),
+        "split": split,
+        "depth": depth,
+        "encoding": encoding,
+        "num_classes": len(class_names),
+        "ignore_index": IGNORE_INDEX,
+        "class_names": list(class_names),
+    }
+    record.update({k: v for k, v in result.items() if k != "frames"})
+    record["frames"] = list(result["frames"])
+    record["predictions"] = PRED_DIR if predictions else None
+    return record
+
+
+class PredictionWriter:
+    """Writes ``pred/<id>.png`` (train ids, uint8) and ``pred_color/<id>.png`` (palette) into a folder."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+
+    def __call__(self, frame: EvalFrame) -> None:
+        ids = np.asarray(frame.pred).astype(np.uint8)
+        atomic_write_png(self.folder / PRED_DIR / f"{frame.frame_id}.png", ids)
+        color = colorize_train_ids(ids)
+        atomic_write_png(self.folder / PRED_COLOR_DIR / f"{frame.frame_id}.png", color[..., ::-1].copy())
+
+
+def read_train_ids(path: str | Path) -> np.ndarray:
+    """A dataset's ``semantic/<id>.png`` or a saved prediction: ``[H, W] uint8`` train ids (255 = ignore)."""
+    ids = read_png_unchanged(path)
+    if ids.dtype != np.uint8 or ids.ndim != 2:
+        raise KittiFormatError(path, f"train-id PNG must be one-channel uint8, got {ids.dtype} with shape "
+                                     f"{ids.shape}")
+    return ids
+
+
+def upper_mask_of(layout: DatasetLayout, frame_id: str) -> np.ndarray | None:
+    """The frame's upper-scene mask from its ``velodyne_raw`` map; None when the dataset has no lidar at all
+    (e.g. Cityscapes)."""
+    path = layout.velodyne_raw(frame_id)
+    if not path.is_file() and not path.parent.is_dir():
+        return None
+    return upper_scene_mask(read_depth_png(path))
+
+
+# A predictor maps (layout, frame id, label shape) to [H, W] train ids; inference.Segmenter is one.
+Predictor = Callable[[DatasetLayout, str, tuple[int, int]], np.ndarray]
+
+
+def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: Predictor) -> Iterator[EvalFrame]:
+    """Frames of a dataset with the predictor's prediction, its label and its upper-scene mask."""
+    for fid in ids:
+        label = read_train_ids(layout.semantic(fid))
+        pred = predictor(layout, fid, label.shape)
+        yield EvalFrame(fid, pred, label, upper_mask_of(layout, fid))
+
+
+def _pct(v: float | None) -> str:
+    return "    -" if v is None else f"{100 * v:5.1f}"
+
+
+def format_table(result: dict) -> str:
+    """Per-class IoU (whole image, upper, lower scene) and the summary rows, in percent."""
+    names = list(result["iou"])
+    regions = result.get("regions")
+    cols = ["all", *(REGION_NAMES if regions else ())]
+    scores = {"all": result, **(regions or {})}
+    width = max(len(n) for n in [*names, "pixel accuracy", "mIoU (populated)"])
+    lines = [f"{'IoU %':<{width}}  " + "  ".join(f"{c:>5}" for c in cols)]
+    for name in names:
+        lines.append(f"{name:<{width}}  " + "  ".join(_pct(scores[c]["iou"][name]) for c in cols))
+    lines.append("-" * len(lines[0]))
+    lines.append(f"{'mIoU':<{width}}  " + "  ".join(_pct(scores[c]["miou"]) for c in cols))
+    if regions:
+        lines.append(f"{'mIoU (populated)':<{width}}  " + "  ".join(
+            ["    -", *(_pct(scores[c]["miou_populated"]) for c in REGION_NAMES)]))
+    lines.append(f"{'pixel accuracy':<{width}}  " + "  ".join(_pct(scores[c]["pixel_accuracy"]) for c in cols))
+    if result.get("excluded"):
+        lines.append(f"excluded from the mean (in neither ground truth nor prediction): "
+                     f"{', '.join(result['excluded'])}")
+    return "\n".join(lines)
+
+
+def resize_nearest(ids: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``[h, w]`` labels to ``shape`` (H, W) with nearest-neighbour resampling."""
+    if ids.shape[:2] == tuple(shape):
+        return ids
+    return cv2.resize(ids, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
