@@ -12,7 +12,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from depthseg.cli import demo, depth, evaluate_depth, match_raw, synth, train_toy
+from depthseg.cli import compare, demo, depth, evaluate_depth, evaluate_seg, match_raw, predict, synth, train_toy
 from depthseg.errors import DepthsegError
 
 COMMANDS = {
@@ -21,6 +21,9 @@ COMMANDS = {
     "depth": depth,
     "evaluate-depth": evaluate_depth,
     "train-toy": train_toy,
+    "evaluate-seg": evaluate_seg,
+    "predict": predict,
+    "compare": compare,
     "demo": demo,
 }
 

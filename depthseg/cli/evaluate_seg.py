@@ -1,0 +1,95 @@
+"""Score a segmenter on a dataset split: mIoU, per-class IoU, pixel accuracy, for the whole image and the upper /
+lower scene (above / below each column's top lidar return). Prints the table (percent) and writes --out:
+
+  metrics.json       fractions 0..1: miou, pixel_accuracy, iou {class: value | null}, excluded classes,
+                     regions {upper, lower} (same keys + miou_populated), confusion (19 x 19), frames, and the
+                     dataset, split, depth source and checkpoint (what `depthseg compare` reads)
+  table.txt          the printed table
+  pred/<id>.png      with --save-predictions: train ids (uint8)
+  pred_color/<id>.png  with --save-predictions: Cityscapes palette
+
+Classes in neither the ground truth nor the prediction have no IoU and are left out of the mean (listed).
+--predictions scores saved train-id PNGs (e.g. another evaluation's pred/) instead of running a checkpoint.
+An existing --out is replaced only with --overwrite; the folder appears complete or not at all.
+
+example:
+  depthseg evaluate-seg --checkpoint runs/adapnet_rgb/checkpoints/best.pt --data rgbd --out runs/eval/rgb
+  depthseg evaluate-seg --checkpoint runs/ssma/checkpoints/best.pt --data rgbd --depth scadc --out runs/eval/ssma \\
+      --save-predictions
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+from pathlib import Path
+
+from depthseg.data.layout import SPLITS
+
+HELP = "score a segmenter (or saved predictions): metrics.json, table, predictions"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--checkpoint", type=Path, help="training checkpoint of a segmenter")
+    what.add_argument("--predictions", type=Path,
+                      help="folder of train-id PNGs <id>.png to score instead (or an evaluation folder with pred/)")
+    p.add_argument("--data", type=Path, required=True, help="dataset folder (match-raw or import-cityscapes output)")
+    p.add_argument("--split", choices=("all", *SPLITS), default="val", help="frames to score (default val)")
+    p.add_argument("--depth", default=None, metavar="SOURCE",
+                   help="depth source folder under DATA/depth/ for an RGB-D model (recorded for the report)")
+    p.add_argument("--out", type=Path, required=True, help="results folder")
+    p.add_argument("--save-predictions", action="store_true", help="write pred/ and pred_color/ PNGs")
+    p.add_argument("--device", default="cpu", help="torch device for --checkpoint (default cpu)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from depthseg.data.layout import DatasetLayout
+    from depthseg.depth.generate import dataset_frames
+    from depthseg.errors import DepthsegError
+    from depthseg.io.atomic import atomic_write_json, atomic_write_text
+    from depthseg.io.staging import StagedDir
+    from depthseg.segmentation.evaluate import (
+        MARKER,
+        PredictionWriter,
+        dataset_frames_for,
+        evaluate_predictions,
+        evaluation_record,
+        format_table,
+    )
+    from depthseg.segmentation.inference import SavedPredictions, load_segmenter
+
+    layout = DatasetLayout(args.data)
+    if args.depth is not None and not (layout.root / "depth" / args.depth).is_dir():
+        raise DepthsegError(f"{layout.root / 'depth' / args.depth}: depth source folder not found (make it with "
+                            f"`depthseg depth --data {layout.root} --source {args.depth}`)")
+    ids = dataset_frames(layout, args.split)
+    encoding = None
+    if args.checkpoint is not None:
+        segmenter = load_segmenter(args.checkpoint, device=args.device)
+        encoding = segmenter.encoding
+        if segmenter.needs_depth and args.depth is None:
+            raise DepthsegError(f"{args.checkpoint}: the model takes {encoding} depth; pass --depth SOURCE")
+        predictor = functools.partial(segmenter, depth_source=args.depth)
+    else:
+        predictor = SavedPredictions(args.predictions)
+    stage = StagedDir(args.out, args.overwrite, marker=MARKER, tool="evaluate-seg")
+    try:
+        writer = PredictionWriter(stage.path) if args.save_predictions else None
+        frames = tqdm(dataset_frames_for(layout, ids, predictor), total=len(ids), desc="evaluate-seg", unit="frame")
+        result = evaluate_predictions(frames, on_frame=writer)
+        record = evaluation_record(result, data=layout.root, split=args.split, checkpoint=args.checkpoint,
+                                   depth=args.depth, encoding=encoding, predictions=args.save_predictions)
+        table = format_table(result)
+        atomic_write_text(stage.path / "table.txt", table + "\n")
+        atomic_write_json(stage.path / MARKER, record)
+        stage.publish()
+    except BaseException:
+        stage.discard()
+        raise
+    print(table)
+    print(f"wrote {args.out / MARKER} ({len(ids)} frames)" + (", pred/ and pred_color/" if writer else ""))
+    return 0

@@ -1,0 +1,148 @@
+"""evaluate-seg on saved predictions, the comparison report from two evaluations, and a recomputation of mIoU
+from the saved predictions."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from depthseg.cli import main
+from depthseg.io.atomic import atomic_write_png
+from depthseg.io.depth_png import write_depth_png
+from depthseg.io.images import read_png_unchanged
+
+H, W = 24, 32
+IDS = ("000000_10", "000001_10", "000002_10")
+
+
+def _frame_label(rng: np.random.Generator) -> np.ndarray:
+    label = np.zeros((H, W), np.uint8)          # road
+    label[: H // 3] = 10                        # sky
+    label[H // 3: H // 2] = 2                   # building
+    label[H // 2:, : W // 4] = 13               # car
+    label[H // 3: H // 2, W // 2: W // 2 + 2] = 5   # pole, in the upper scene
+    label[rng.random((H, W)) < 0.05] = 255      # a few unlabelled pixels
+    return label
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> dict:
+    """A dataset folder (image, semantic, velodyne_raw, one depth source, val split) and two prediction folders:
+    "rgb" with noise everywhere, "rgbd" with less noise in the upper scene."""
+    root = tmp_path_factory.mktemp("segeval")
+    data = root / "data"
+    rng = np.random.default_rng(0)
+    for fid in IDS:
+        label = _frame_label(rng)
+        atomic_write_png(data / "semantic" / f"{fid}.png", label)
+        atomic_write_png(data / "image_2" / f"{fid}.png", rng.integers(0, 255, (H, W, 3), dtype=np.uint8))
+        sparse = np.zeros((H, W), np.float32)
+        sparse[H // 2 + rng.integers(-2, 3, W), np.arange(W)] = 20.0   # top lidar line near the middle
+        sparse[H - 2] = 5.0
+        write_depth_png(data / "velodyne_raw" / f"{fid}.png", sparse)
+        write_depth_png(data / "depth" / "scadc" / f"{fid}.png", rng.uniform(2, 80, (H, W)).astype(np.float32))
+        for name, noise_upper in (("rgb", 0.4), ("rgbd", 0.1)):
+            pred = np.where(label == 255, 0, label).astype(np.uint8)
+            noise = rng.random((H, W)) < np.where(np.arange(H)[:, None] < H // 2, noise_upper, 0.15)
+            pred[noise] = rng.integers(0, 19, int(noise.sum()))
+            atomic_write_png(root / f"pred_{name}" / f"{fid}.png", pred)
+    (data / "splits").mkdir()
+    (data / "splits" / "val.txt").write_text("\n".join(IDS) + "\n")
+    return {"root": root, "data": data}
+
+
+def _evaluate(dataset, name: str, *extra: str) -> Path:
+    out = dataset["root"] / f"eval_{name}"
+    if not (out / "metrics.json").is_file():
+        assert main(["evaluate-seg", "--predictions", str(dataset["root"] / f"pred_{name}"), "--data",
+                     str(dataset["data"]), "--out", str(out), "--save-predictions", *extra]) == 0
+    return out
+
+
+def _miou_from_pngs(pred_dir: Path, label_dir: Path, ids) -> float:
+    """An independent mIoU (numpy bincount), as the acceptance check outside the repo computes it."""
+    cm = np.zeros((19, 19), np.int64)
+    for fid in ids:
+        gt = read_png_unchanged(label_dir / f"{fid}.png").astype(np.int64).ravel()
+        pr = read_png_unchanged(pred_dir / f"{fid}.png").astype(np.int64).ravel()
+        keep = gt != 255
+        cm += np.bincount(gt[keep] * 19 + pr[keep], minlength=361).reshape(19, 19)
+    tp, union = np.diag(cm), cm.sum(0) + cm.sum(1) - np.diag(cm)
+    return float(np.mean(tp[union > 0] / union[union > 0]))
+
+
+def test_evaluate_seg_writes_metrics_and_predictions(dataset, capsys):
+    out = _evaluate(dataset, "rgb")
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["kind"] == "depthseg evaluate-seg" and m["frames"] == list(IDS) and m["split"] == "val"
+    assert set(m["regions"]) == {"upper", "lower"}
+    assert {"miou", "pixel_accuracy", "iou", "miou_populated", "confusion"} <= set(m["regions"]["upper"])
+    assert 0 < m["miou"] < 1 and len(m["confusion"]) == 19 and m["predictions"] == "pred"
+    assert len(m["iou"]) == 19 and m["data"] == str(dataset["data"].resolve())
+    for fid in IDS:
+        assert read_png_unchanged(out / "pred" / f"{fid}.png").dtype == np.uint8
+        assert read_png_unchanged(out / "pred_color" / f"{fid}.png").shape == (H, W, 3)
+    # the check outside the repo: mIoU recomputed from saved predictions and labels equals metrics.json
+    assert _miou_from_pngs(out / "pred", dataset["data"] / "semantic", m["frames"]) == pytest.approx(m["miou"])
+    # refuses to overwrite, replaces with --overwrite
+    argv = ["evaluate-seg", "--predictions", str(out), "--data", str(dataset["data"]), "--out", str(out)]
+    assert main(argv) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main([*argv, "--overwrite"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["miou"] == pytest.approx(m["miou"])
+    assert not (out / "pred").exists()  # this run saved no predictions
+    assert main(["evaluate-seg", "--predictions", str(dataset["root"] / "pred_rgb"), "--data", str(dataset["data"]),
+                 "--out", str(out), "--save-predictions", "--overwrite"]) == 0
+
+
+def test_compare_report_numbers_come_from_the_evaluations(dataset, tmp_path):
+    rgb = _evaluate(dataset, "rgb")
+    rgbd = _evaluate(dataset, "rgbd", "--depth", "scadc")
+    out = tmp_path / "report"
+    assert main(["compare", "--eval", f"adapnet_rgb={rgb}", "--eval", f"ssma_scadc={rgbd}", "--out", str(out),
+                 "--examples", "2"]) == 0
+    m_rgb = json.loads((rgb / "metrics.json").read_text())
+    m_rgbd = json.loads((rgbd / "metrics.json").read_text())
+    report = json.loads((out / "report.json").read_text())
+    assert report["baseline"] == "adapnet_rgb"
+    ssma = report["models"]["ssma_scadc"]
+    assert ssma["scores"]["miou"]["mean"] == m_rgbd["miou"]
+    assert ssma["diff"]["upper_miou"] == pytest.approx(m_rgbd["regions"]["upper"]["miou"]
+                                                       - m_rgb["regions"]["upper"]["miou"])
+    assert ssma["diff"]["upper_miou"] > 0  # the better upper scene of the hand-made "rgbd" predictions shows
+    md = (out / "report.md").read_text()
+    summary = md.split("## Summary")[1].split("\n## ")[0]
+    rows = {r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:-1]]
+            for r in summary.splitlines() if r.startswith("| `")}
+    for name, m in (("`adapnet_rgb`", m_rgb), ("`ssma_scadc`", m_rgbd)):
+        cells = rows[name]
+        assert cells[2] == f"{100 * m['miou']:.1f}"
+        assert cells[4] == f"{100 * m['pixel_accuracy']:.1f}"
+        assert cells[6] == f"{100 * m['regions']['upper']['miou']:.1f}"
+        assert cells[8] == f"{100 * m['regions']['lower']['miou']:.1f}"
+    assert rows["`ssma_scadc`"][3] == f"{100 * (m_rgbd['miou'] - m_rgb['miou']):+.1f}"
+    assert "## Where depth helps most" in md
+    for png in re.findall(r"\]\(([^)]+\.png)\)", md):
+        assert (out / png).is_file(), png
+    assert (out / "examples.png").is_file() and (out / "confusion_ssma_scadc.png").is_file()
+    assert main(["compare", "--eval", f"a={rgb}", "--out", str(out)]) == 2  # no silent overwrite
+
+
+def test_compare_seed_groups_report_mean_and_std(dataset, tmp_path):
+    rgb = _evaluate(dataset, "rgb")
+    rgbd = _evaluate(dataset, "rgbd", "--depth", "scadc")
+    out = tmp_path / "report"
+    assert main(["compare", "--eval", f"rgb@0={rgb}", "--eval", f"rgb@1={rgbd}", "--eval", f"ssma@0={rgbd}",
+                 "--out", str(out), "--examples", "0"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    a = json.loads((rgb / "metrics.json").read_text())["miou"]
+    b = json.loads((rgbd / "metrics.json").read_text())["miou"]
+    s = report["models"]["rgb"]["scores"]["miou"]
+    assert s["n"] == 2 and s["mean"] == pytest.approx((a + b) / 2)
+    assert s["std"] == pytest.approx(abs(a - b) / 2 ** 0.5)
+    assert f"{100 * s['mean']:.1f} ± {100 * s['std']:.1f}" in (out / "report.md").read_text()
+    assert main(["compare", "--eval", f"x={rgb}", "--eval", f"x={rgbd}", "--out", str(tmp_path / "r2")]) == 2
