@@ -70,9 +70,10 @@ def run(args: argparse.Namespace) -> int:
     encoding = None
     if args.checkpoint is not None:
         segmenter = load_segmenter(args.checkpoint, device=args.device)
-        encoding = segmenter.encoding
+        encoding = segmenter.encoding_name
         if segmenter.needs_depth and args.depth is None:
-            raise DepthsegError(f"{args.checkpoint}: the model takes {encoding} depth; pass --depth SOURCE")
+            raise DepthsegError(f"{args.checkpoint}: the model takes {encoding} depth; pass --depth SOURCE "
+                                f"(a folder under {layout.root / 'depth'})")
         predictor = functools.partial(segmenter, depth_source=args.depth)
     else:
         predictor = SavedPredictions(args.predictions)

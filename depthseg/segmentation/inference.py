@@ -43,66 +43,86 @@ class SavedPredictions:
         return pred
 
 
+MODALITIES = (("rgb",), ("depth",), ("rgb", "depth"))
+
+
 class Segmenter:
-    """A model in eval mode that maps an image (and depth input) to train ids.
+    """A model in eval mode that maps an image and/or its depth input to train ids.
 
     Args:
-        model: ``model(rgb)`` (AdapNet++) or ``model(rgb, depth)`` (SSMA, ``needs_depth``) returning a dict with
-            ``"out"`` ``[B, C, H, W]`` logits or the logits themselves.
+        model: called with the inputs named by ``modalities`` in that order (AdapNet++ RGB: ``model(rgb)``; the
+            depth expert: ``model(depth)``; SSMA: ``model(rgb, depth)``), returning a dict with ``"out"``
+            ``[B, C, H, W]`` logits or the logits themselves.
+        modalities: ``("rgb",)``, ``("depth",)`` or ``("rgb", "depth")``.
+        encoding: the depth encoding the model was trained with (a ``depthseg.encodings.DepthEncoding``), needed
+            when ``"depth"`` is a modality.
+        normalize_rgb: ``[H,W,3] uint8 -> [3,H,W] float32``, the training dataset's RGB normalisation (default:
+            ``depthseg.encodings.normalise_rgb``, ImageNet statistics).
         device: where to run it.
-        encoding: the depth encoding the model was trained on (``jet``, ``hha``, ``depth``), None for RGB only.
-        normalize: ``rgb [3,H,W] float 0..1 -> network input`` (the training dataset's normalisation).
     """
 
-    def __init__(self, model: torch.nn.Module, device: torch.device | str = "cpu", encoding: str | None = None,
-                 normalize=None) -> None:
+    def __init__(self, model: torch.nn.Module, modalities: tuple[str, ...] = ("rgb",), encoding=None,
+                 normalize_rgb=None, device: torch.device | str = "cpu") -> None:
+        if tuple(modalities) not in MODALITIES:
+            raise ValueError(f"modalities {modalities!r}: expected one of {MODALITIES}")
+        if "depth" in modalities and encoding is None:
+            raise ValueError("a depth model needs its depth encoding")
         self.model = model.to(device).eval()
-        self.device = torch.device(device)
+        self.modalities = tuple(modalities)
         self.encoding = encoding
-        self.normalize = normalize
+        if normalize_rgb is None and "rgb" in modalities:
+            from depthseg.encodings import normalise_rgb as normalize_rgb
+        self.normalize_rgb = normalize_rgb
+        self.device = torch.device(device)
 
     @property
     def needs_depth(self) -> bool:
-        return self.encoding is not None
+        return "depth" in self.modalities
+
+    @property
+    def encoding_name(self) -> str | None:
+        return None if self.encoding is None else str(getattr(self.encoding, "name", self.encoding))
 
     @torch.no_grad()
     def predict(self, rgb: np.ndarray, depth: np.ndarray | None = None,
                 shape: tuple[int, int] | None = None) -> np.ndarray:
-        """``rgb [H,W,3] uint8``, ``depth [C,H,W] float32`` (the encoded input) -> ``[H,W] uint8`` train ids
-        (resized to ``shape`` when given)."""
-        x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div(255)
-        if self.normalize is not None:
-            x = self.normalize(x)
-        inputs = [x]
+        """``rgb [H,W,3] uint8`` and ``depth [C,H,W] float32`` (the encoded input, for a depth model) ->
+        ``[H,W] uint8`` train ids at the image's size (or ``shape``, nearest)."""
+        inputs = []
+        if "rgb" in self.modalities:
+            inputs.append(torch.as_tensor(np.asarray(self.normalize_rgb(rgb), np.float32)))
         if self.needs_depth:
             if depth is None:
-                raise DepthsegError(f"the model needs a {self.encoding} depth input (pass --depth SOURCE)")
+                raise DepthsegError(f"the model needs a {self.encoding_name} depth input (pass --depth)")
             inputs.append(torch.as_tensor(np.asarray(depth, np.float32)))
-        H, W = x.shape[-2:]
+        H, W = rgb.shape[:2]
         ph, pw = -H % STRIDE, -W % STRIDE
-        batch = [torch.nn.functional.pad(t[None].to(self.device), (0, pw, 0, ph), mode="replicate") for t in inputs]
+        batch = [torch.nn.functional.pad(t[None].to(self.device), (0, pw, 0, ph), mode="replicate")
+                 for t in inputs]
         out = self.model(*batch)
         logits = out["out"] if isinstance(out, dict) else out
         pred = logits[0, :, :H, :W].argmax(0).to(torch.uint8).cpu().numpy()
         return pred if shape is None else resize_nearest(pred, shape)
 
+    def encode_depth(self, depth: np.ndarray, K: np.ndarray | None) -> np.ndarray:
+        """``[C,H,W]`` network input of a depth map (``[H,W]`` metres) outside a dataset (``depthseg predict``)."""
+        from depthseg.encodings import encode_depth
+
+        return encode_depth(depth, K, self.encoding)
+
     def __call__(self, layout: DatasetLayout, frame_id: str, shape: tuple[int, int],
                  depth_source: str | None = None) -> np.ndarray:
+        """A dataset frame's prediction at the label's ``shape`` (the evaluation's predictor)."""
         rgb = read_rgb(layout.image_2(frame_id))
         depth = None
         if self.needs_depth:
-            depth = depth_input_of(layout, frame_id, depth_source, self.encoding)
+            if depth_source is None:
+                raise DepthsegError(f"the model takes {self.encoding_name} depth: pass --depth SOURCE (a folder "
+                                    f"under {layout.root / 'depth'})")
+            from depthseg.encodings import depth_input
+
+            depth = depth_input(layout, frame_id, depth_source, self.encoding)
         return self.predict(rgb, depth, shape)
-
-
-def depth_input_of(layout: DatasetLayout, frame_id: str, source: str | None, encoding: str) -> np.ndarray:
-    """The network's depth input for a dataset frame, through the seg branch's single depth-input function."""
-    if source is None:
-        raise DepthsegError(f"the model takes {encoding} depth: pass --depth SOURCE (a folder under "
-                            f"{layout.root / 'depth'})")
-    from depthseg.encodings import depth_input
-
-    return depth_input(layout, frame_id, source, encoding)
 
 
 def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> Segmenter:
@@ -116,12 +136,7 @@ def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> Segmenter:
         raise DepthsegError(f"{path}: checkpoint not found")
     try:
         from depthseg.segmentation.build import model_from_checkpoint
-    except ImportError as e:  # the segmentation training code (seg branch) is not installed in this tree
+    except ImportError as e:  # the segmentation training code is not in this tree
         raise DepthsegError(f"{path}: this build has no segmentation model builder ({e})") from None
     built = model_from_checkpoint(path)
-    model, encoding, normalize = built, None, None
-    if isinstance(built, tuple):  # (model, info) where info names the depth encoding and the normalisation
-        model, info = built
-        encoding = getattr(info, "encoding", None) or (info.get("encoding") if isinstance(info, dict) else None)
-        normalize = getattr(info, "normalize", None)
-    return Segmenter(model, device=device, encoding=encoding, normalize=normalize)
+    return Segmenter(built.model, modalities=built.modalities, encoding=built.encoding, device=device)
