@@ -36,7 +36,9 @@ def dataset(tmp_path_factory) -> dict:
     root = tmp_path_factory.mktemp("segeval")
     data = root / "data"
     rng = np.random.default_rng(0)
-    for fid in IDS:
+    for i, fid in enumerate(IDS):
+        (data / "calib").mkdir(parents=True, exist_ok=True)
+        (data / "calib" / f"{fid}.json").write_text(json.dumps({"source": {"drive": f"drive_{i % 2}"}}))
         label = _frame_label(rng)
         atomic_write_png(data / "semantic" / f"{fid}.png", label)
         atomic_write_png(data / "image_2" / f"{fid}.png", rng.integers(0, 255, (H, W, 3), dtype=np.uint8))
@@ -83,6 +85,7 @@ def test_evaluate_seg_writes_metrics_and_predictions(dataset, capsys):
     assert {"miou", "pixel_accuracy", "iou", "miou_populated", "confusion"} <= set(m["regions"]["upper"])
     assert 0 < m["miou"] < 1 and len(m["confusion"]) == 19 and m["predictions"] == "pred"
     assert len(m["iou"]) == 19 and m["data"] == str(dataset["data"].resolve())
+    assert m["drives"] == ["drive_0", "drive_1"]
     for fid in IDS:
         assert read_png_unchanged(out / "pred" / f"{fid}.png").dtype == np.uint8
         assert read_png_unchanged(out / "pred_color" / f"{fid}.png").shape == (H, W, 3)
@@ -125,7 +128,7 @@ def test_compare_report_numbers_come_from_the_evaluations(dataset, tmp_path):
         assert cells[6] == f"{100 * m['regions']['upper']['miou']:.1f}"
         assert cells[8] == f"{100 * m['regions']['lower']['miou']:.1f}"
     assert rows["`ssma_scadc`"][3] == f"{100 * (m_rgbd['miou'] - m_rgb['miou']):+.1f}"
-    assert "## Where depth helps most" in md
+    assert "## Where depth helps most" in md and "Scored drives (2)" in md
     for png in re.findall(r"\]\(([^)]+\.png)\)", md):
         assert (out / png).is_file(), png
     assert (out / "examples.png").is_file() and (out / "confusion_ssma_scadc.png").is_file()

@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         evaluate_predictions,
         evaluation_record,
         format_table,
+        frame_drives,
     )
     from depthseg.segmentation.inference import SavedPredictions, load_segmenter
 
@@ -83,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
         frames = tqdm(dataset_frames_for(layout, ids, predictor), total=len(ids), desc="evaluate-seg", unit="frame")
         result = evaluate_predictions(frames, on_frame=writer)
         record = evaluation_record(result, data=layout.root, split=args.split, checkpoint=args.checkpoint,
-                                   depth=args.depth, encoding=encoding, predictions=args.save_predictions)
+                                   depth=args.depth, encoding=encoding, predictions=args.save_predictions,
+                                   drives=frame_drives(layout, ids))
         table = format_table(result)
         atomic_write_text(stage.path / "table.txt", table + "\n")
         atomic_write_json(stage.path / MARKER, record)

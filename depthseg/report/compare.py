@@ -107,7 +107,8 @@ def build_report(groups: Sequence[ModelGroup], baseline: str | None = None) -> d
         "split": first.metrics.get("split"),
         "evaluations": [{"name": e.name, "model": e.model, "seed": e.seed, "folder": str(e.folder),
                          "checkpoint": e.metrics.get("checkpoint"), "depth": e.metrics.get("depth"),
-                         "encoding": e.metrics.get("encoding"), "frames": len(e.metrics["frames"])}
+                         "encoding": e.metrics.get("encoding"), "frames": len(e.metrics["frames"]),
+                         "drives": e.metrics.get("drives")}
                         for g in groups for e in g.runs],
         "models": models,
         "depth_helps_most": helps,
@@ -208,6 +209,9 @@ def render_markdown(report: dict, figures: dict[str, str] | None = None, notes: 
     lines += _table(["name", "folder", "checkpoint", "depth", "encoding", "frames"],
                     [[f"`{e['name']}`", f"`{e['folder']}`", f"`{e['checkpoint']}`" if e["checkpoint"] else "-",
                       e["depth"] or "-", e["encoding"] or "-", str(e["frames"])] for e in report["evaluations"]])
+    drives = report["evaluations"][0].get("drives")
+    if drives:
+        lines += ["", f"Scored drives ({len(drives)}): " + ", ".join(f"`{d}`" for d in drives) + "."]
     if notes:
         lines += ["", "## Notes", "", *(f"- {n}" for n in notes)]
     return "\n".join(lines) + "\n"

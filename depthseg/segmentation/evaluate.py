@@ -12,7 +12,7 @@ tested with hand-made maps; :func:`dataset_frames_for` reads labels and lidar fr
      "miou": float, "pixel_accuracy": float, "iou": {name: float | null}, "excluded": [names], "pixels": int,
      "confusion": [[int] * 19] * 19 (rows ground truth, columns prediction),
      "regions": {"upper": {same keys + "miou_populated", "populated"}, "lower": {...}} | null (no lidar),
-     "frames": [ids], "predictions": "pred" | null}
+     "frames": [ids], "drives": [raw drives of the frames] | null, "predictions": "pred" | null}
 
 With ``save_predictions``: ``DIR/pred/<id>.png`` (train ids, uint8, the size of the label) and
 ``DIR/pred_color/<id>.png`` (Cityscapes palette).
@@ -101,9 +101,24 @@ def evaluate_predictions(frames: Iterable[EvalFrame], num_classes: int = NUM_CLA
     return result
 
 
+def frame_drives(layout: DatasetLayout, ids: Sequence[str]) -> list[str] | None:
+    """The raw drives the frames come from (``calib/<id>.json`` ``source.drive``, as match-raw writes it), sorted;
+    None when the dataset does not record them."""
+    drives = set()
+    for fid in ids:
+        path = layout.calib(fid)
+        if not path.is_file():
+            return None
+        drive = (layout.read_calib(fid).get("source") or {}).get("drive")
+        if drive is None:
+            return None
+        drives.add(str(drive))
+    return sorted(drives)
+
+
 def evaluation_record(result: dict, *, data: str | Path | None, split: str | None, checkpoint: str | Path | None,
                       depth: str | None, encoding: str | None, predictions: bool,
-                      class_names: Sequence[str] = TRAIN_CLASS_NAMES) -> dict:
+                      class_names: Sequence[str] = TRAIN_CLASS_NAMES, drives: Sequence[str] | None = None) -> dict:
     """``metrics.json``'s content: :func:`evaluate_predictions`' result with what the report needs to find the
     images, labels and depth maps again."""
     record = {
@@ -120,6 +135,7 @@ def evaluation_record(result: dict, *, data: str | Path | None, split: str | Non
     }
     record.update({k: v for k, v in result.items() if k != "frames"})
     record["frames"] = list(result["frames"])
+    record["drives"] = None if drives is None else list(drives)
     record["predictions"] = PRED_DIR if predictions else None
     return record
 
