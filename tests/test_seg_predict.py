@@ -37,7 +37,10 @@ def test_segmenter_pads_and_crops_back():
     pred = seg.predict(rgb)
     assert pred.shape == (21, 45) and pred.dtype == np.uint8
     assert (pred[:, :10] == 13).all() and (pred[:, 10:] == 0).all()
-    assert seg.predict(rgb, shape=(42, 90))[:, :20].min() == 13   # nearest resize to a label's size
+    assert seg.predict(rgb, shape=(42, 90))[:, :20].min() == 13   # logits resized to a label's size
+    half = Segmenter(RedIsCar(), normalize_rgb=_to01, scale=0.5)  # a model trained on half-size frames
+    assert half.input_size((21, 45)) == (10, 22)
+    assert (half.predict(rgb)[:, :8] == 13).all() and (half.predict(rgb)[:, 12:] == 0).all()
     with pytest.raises(ValueError, match="encoding"):
         Segmenter(RedIsCar(), modalities=("rgb", "depth"))
 

@@ -24,7 +24,6 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 
@@ -208,9 +207,3 @@ def format_table(result: dict) -> str:
                      f"{', '.join(result['excluded'])}")
     return "\n".join(lines)
 
-
-def resize_nearest(ids: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``[h, w]`` labels to ``shape`` (H, W) with nearest-neighbour resampling."""
-    if ids.shape[:2] == tuple(shape):
-        return ids
-    return cv2.resize(ids, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)

@@ -10,15 +10,18 @@ logits are cropped back and resized (nearest) to the label's size.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
+from torch.nn import functional as nnf
 
 from depthseg.data.layout import DatasetLayout
 from depthseg.errors import DepthsegError
 from depthseg.io.images import read_rgb
-from depthseg.segmentation.evaluate import PRED_DIR, read_train_ids, resize_nearest
+from depthseg.segmentation.evaluate import PRED_DIR, read_train_ids
 
 STRIDE = 32  # AdapNet++ / SSMA downsample by 16 and their eASPP keeps the size; 32 leaves room for a deeper body
 
@@ -59,10 +62,15 @@ class Segmenter:
         normalize_rgb: ``[H,W,3] uint8 -> [3,H,W] float32``, the training dataset's RGB normalisation (default:
             ``depthseg.encodings.normalise_rgb``, ImageNet statistics).
         device: where to run it.
+        scale: the network sees the image resized by this factor (a model trained on downscaled frames); its
+            logits are resized back (bilinear) before the argmax, depth maps are resized with nearest resampling.
     """
 
     def __init__(self, model: torch.nn.Module, modalities: tuple[str, ...] = ("rgb",), encoding=None,
-                 normalize_rgb=None, device: torch.device | str = "cpu") -> None:
+                 normalize_rgb=None, device: torch.device | str = "cpu", scale: float = 1.0) -> None:
+        if not scale > 0:
+            raise ValueError(f"scale must be > 0, got {scale}")
+        self.scale = float(scale)
         if tuple(modalities) not in MODALITIES:
             raise ValueError(f"modalities {modalities!r}: expected one of {MODALITIES}")
         if "depth" in modalities and encoding is None:
@@ -96,13 +104,28 @@ class Segmenter:
                 raise DepthsegError(f"the model needs a {self.encoding_name} depth input (pass --depth)")
             inputs.append(torch.as_tensor(np.asarray(depth, np.float32)))
         H, W = rgb.shape[:2]
-        ph, pw = -H % STRIDE, -W % STRIDE
-        batch = [torch.nn.functional.pad(t[None].to(self.device), (0, pw, 0, ph), mode="replicate")
-                 for t in inputs]
+        h, w = self.input_size((H, W))
+        if (h, w) != (H, W):
+            resized = []
+            for name, t in zip(self.modalities, inputs):
+                if name == "rgb":
+                    t = nnf.interpolate(t[None], size=(h, w), mode="bilinear", align_corners=False)[0]
+                elif t.shape[-2:] != (h, w):  # a depth input at the image size: nearest
+                    t = nnf.interpolate(t[None], size=(h, w), mode="nearest")[0]
+                resized.append(t)
+            inputs = resized
+        ph, pw = -h % STRIDE, -w % STRIDE
+        batch = [nnf.pad(t[None].to(self.device), (0, pw, 0, ph), mode="replicate") for t in inputs]
         out = self.model(*batch)
-        logits = out["out"] if isinstance(out, dict) else out
-        pred = logits[0, :, :H, :W].argmax(0).to(torch.uint8).cpu().numpy()
-        return pred if shape is None else resize_nearest(pred, shape)
+        logits = (out["out"] if isinstance(out, dict) else out)[:, :, :h, :w]
+        target = tuple(shape) if shape is not None else (H, W)
+        if logits.shape[-2:] != target:
+            logits = nnf.interpolate(logits.float(), size=target, mode="bilinear", align_corners=False)
+        return logits[0].argmax(0).to(torch.uint8).cpu().numpy()
+
+    def input_size(self, size: tuple[int, int]) -> tuple[int, int]:
+        """``(H, W)`` the network sees for an image of ``size``."""
+        return (max(1, round(size[0] * self.scale)), max(1, round(size[1] * self.scale)))
 
     def encode_depth(self, depth: np.ndarray, K: np.ndarray | None) -> np.ndarray:
         """``[C,H,W]`` network input of a depth map (``[H,W]`` metres) outside a dataset (``depthseg predict``)."""
@@ -121,8 +144,21 @@ class Segmenter:
                                     f"under {layout.root / 'depth'})")
             from depthseg.encodings import depth_input
 
-            depth = depth_input(layout, frame_id, depth_source, self.encoding)
+            warp = None
+            if self.scale != 1.0:
+                warp = functools.partial(_resize_depth, size=self.input_size(rgb.shape[:2]))
+            depth = depth_input(layout, frame_id, depth_source, self.encoding, warp=warp)
         return self.predict(rgb, depth, shape)
+
+
+def _resize_depth(depth: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest resize of a (filled) depth map to ``size`` (H, W), with K scaled alike (a depth_input warp)."""
+    H, W = depth.shape
+    out = cv2.resize(depth, (size[1], size[0]), interpolation=cv2.INTER_NEAREST)
+    K = np.array(K, np.float64)
+    K[0] *= size[1] / W
+    K[1] *= size[0] / H
+    return out, K
 
 
 def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> Segmenter:
