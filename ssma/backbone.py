@@ -81,7 +81,8 @@ class MultiscaleConv2d(nn.Module):
         return torch.cat((y1, y2), dim=1)
 
     def extra_repr(self) -> str:
-        return f"{self.in_channels}, {self.out_channels}, kernel_size=3, dilation=(1, {self.rate}), stride={self.stride}"
+        return (f"{self.in_channels}, {self.out_channels}, kernel_size=3, dilation=(1, {self.rate}), "
+                f"stride={self.stride}")
 
 
 class BatchNormDropout(nn.BatchNorm2d):
