@@ -64,3 +64,32 @@ def test_kitti_submission_writes_label_ids(tmp_path):
     atomic_write_png(images / "frame.png", np.zeros((20, 40, 3), np.uint8))
     with pytest.raises(DepthsegError, match="%06d_10"):
         find_images(images, kitti_names=True)
+
+
+def test_real_ssma_through_depth_input_and_evaluation(tmp_path):
+    """A tiny untrained SSMA on RGB + one-channel depth read through depth_input: the glue runs end to end."""
+    import ssma
+    from depthseg.data.layout import DatasetLayout
+    from depthseg.encodings import DepthEncoding
+    from depthseg.io.depth_png import write_depth_png
+    from depthseg.segmentation.evaluate import dataset_frames_for, evaluate_predictions
+
+    torch.manual_seed(0)
+    H, W = 30, 50   # not multiples of 32
+    rng = np.random.default_rng(0)
+    data = tmp_path / "data"
+    for fid in ("a", "b"):
+        atomic_write_png(data / "image_2" / f"{fid}.png", rng.integers(0, 255, (H, W, 3), dtype=np.uint8))
+        atomic_write_png(data / "semantic" / f"{fid}.png", rng.integers(0, 19, (H, W)).astype(np.uint8))
+        write_depth_png(data / "depth" / "sgbm" / f"{fid}.png", rng.uniform(3, 60, (H, W)).astype(np.float32))
+        (data / "calib").mkdir(exist_ok=True)
+        (data / "calib" / f"{fid}.json").write_text(json.dumps(
+            {"K": [[40.0, 0, W / 2], [0, 40.0, H / 2], [0, 0, 1]], "image_size": [W, H]}))
+    model = ssma.ssma(backbone="resnet18", width=0.125, depth_channels=1)
+    seg = Segmenter(model, modalities=("rgb", "depth"), encoding=DepthEncoding(name="depth", fill="none"))
+    layout = DatasetLayout(data)
+    predictor = lambda layout, fid, shape: seg(layout, fid, shape, depth_source="sgbm")  # noqa: E731
+    r = evaluate_predictions(dataset_frames_for(layout, ["a", "b"], predictor))
+    assert r["frames"] == ["a", "b"] and r["pixels"] == 2 * H * W and 0 <= r["miou"] <= 1
+    with pytest.raises(DepthsegError, match="--depth"):
+        seg(layout, "a", (H, W))
