@@ -45,28 +45,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from depthseg.data.layout import DatasetLayout
     from depthseg.depth.generate import dataset_frames
     from depthseg.errors import DepthsegError
-    from depthseg.io.atomic import atomic_write_json, atomic_write_text
-    from depthseg.io.staging import StagedDir
-    from depthseg.segmentation.evaluate import (
-        MARKER,
-        PredictionWriter,
-        dataset_frames_for,
-        evaluate_predictions,
-        evaluation_record,
-        format_table,
-        frame_drives,
-    )
+    from depthseg.segmentation.evaluate import MARKER, evaluate_to_folder, format_table
     from depthseg.segmentation.inference import SavedPredictions, load_segmenter
 
     layout = DatasetLayout(args.data)
     if args.depth is not None and not (layout.root / "depth" / args.depth).is_dir():
         raise DepthsegError(f"{layout.root / 'depth' / args.depth}: depth source folder not found (make it with "
                             f"`depthseg depth --data {layout.root} --source {args.depth}`)")
+    if args.out.is_dir() and any(args.out.iterdir()) and not args.overwrite:  # say so before loading a model
+        raise DepthsegError(f"{args.out}: output folder exists and is not empty; pass --overwrite to replace it")
     ids = dataset_frames(layout, args.split)
     encoding = None
     if args.checkpoint is not None:
@@ -78,21 +68,10 @@ def run(args: argparse.Namespace) -> int:
         predictor = functools.partial(segmenter, depth_source=args.depth)
     else:
         predictor = SavedPredictions(args.predictions)
-    stage = StagedDir(args.out, args.overwrite, marker=MARKER, tool="evaluate-seg")
-    try:
-        writer = PredictionWriter(stage.path) if args.save_predictions else None
-        frames = tqdm(dataset_frames_for(layout, ids, predictor), total=len(ids), desc="evaluate-seg", unit="frame")
-        result = evaluate_predictions(frames, on_frame=writer)
-        record = evaluation_record(result, data=layout.root, split=args.split, checkpoint=args.checkpoint,
-                                   depth=args.depth, encoding=encoding, predictions=args.save_predictions,
-                                   drives=frame_drives(layout, ids))
-        table = format_table(result)
-        atomic_write_text(stage.path / "table.txt", table + "\n")
-        atomic_write_json(stage.path / MARKER, record)
-        stage.publish()
-    except BaseException:
-        stage.discard()
-        raise
-    print(table)
-    print(f"wrote {args.out / MARKER} ({len(ids)} frames)" + (", pred/ and pred_color/" if writer else ""))
+    record = evaluate_to_folder(layout, ids, predictor, args.out, split=args.split, checkpoint=args.checkpoint,
+                                depth=args.depth, encoding=encoding, save_predictions=args.save_predictions,
+                                overwrite=args.overwrite)
+    print(format_table(record))
+    print(f"wrote {args.out / MARKER} ({len(ids)} frames)" + (", pred/ and pred_color/" if args.save_predictions
+                                                             else ""))
     return 0

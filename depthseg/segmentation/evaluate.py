@@ -158,6 +158,10 @@ def read_train_ids(path: str | Path) -> np.ndarray:
     if ids.dtype != np.uint8 or ids.ndim != 2:
         raise KittiFormatError(path, f"train-id PNG must be one-channel uint8, got {ids.dtype} with shape "
                                      f"{ids.shape}")
+    bad = (ids >= NUM_CLASSES) & (ids != IGNORE_INDEX)
+    if bad.any():
+        raise KittiFormatError(path, f"values {np.unique(ids[bad])[:5].tolist()} are not train ids (0..18, 255 = "
+                                     f"ignore); Cityscapes label ids?")
     return ids
 
 
@@ -180,6 +184,38 @@ def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: Pre
         label = read_train_ids(layout.semantic(fid))
         pred = predictor(layout, fid, label.shape)
         yield EvalFrame(fid, pred, label, upper_mask_of(layout, fid))
+
+
+def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: Predictor, out: str | Path, *,
+                       split: str | None, checkpoint: str | Path | None = None, depth: str | None = None,
+                       encoding: str | None = None, save_predictions: bool = False, overwrite: bool = False,
+                       progress: bool = True) -> dict:
+    """Score the frames and publish ``out`` (``metrics.json``, ``table.txt``, optional ``pred/``, ``pred_color/``)
+    atomically; an existing evaluation folder is replaced only with ``overwrite``.
+
+    Returns:
+        the ``metrics.json`` record.
+    """
+    from tqdm import tqdm
+
+    from depthseg.io.atomic import atomic_write_json, atomic_write_text
+    from depthseg.io.staging import StagedDir
+
+    stage = StagedDir(out, overwrite, marker=MARKER, tool="evaluate-seg")
+    try:
+        writer = PredictionWriter(stage.path) if save_predictions else None
+        frames = tqdm(dataset_frames_for(layout, ids, predictor), total=len(ids), desc="evaluate-seg", unit="frame",
+                      disable=not progress)
+        result = evaluate_predictions(frames, on_frame=writer)
+        record = evaluation_record(result, data=layout.root, split=split, checkpoint=checkpoint, depth=depth,
+                                   encoding=encoding, predictions=save_predictions, drives=frame_drives(layout, ids))
+        atomic_write_text(stage.path / "table.txt", format_table(result) + "\n")
+        atomic_write_json(stage.path / MARKER, record)
+        stage.publish()
+    except BaseException:
+        stage.discard()
+        raise
+    return record
 
 
 def _pct(v: float | None) -> str:
