@@ -149,3 +149,22 @@ def test_compare_seed_groups_report_mean_and_std(dataset, tmp_path):
     assert s["std"] == pytest.approx(abs(a - b) / 2 ** 0.5)
     assert f"{100 * s['mean']:.1f} ± {100 * s['std']:.1f}" in (out / "report.md").read_text()
     assert main(["compare", "--eval", f"x={rgb}", "--eval", f"x={rgbd}", "--out", str(tmp_path / "r2")]) == 2
+
+
+def test_report_lists_training_drives_and_flags_overlap(tmp_path):
+    from depthseg.report.compare import build_report, render_markdown
+    from depthseg.report.evaluations import Evaluation, group_evaluations
+    from depthseg.segmentation.evaluate import EvalFrame, evaluate_predictions, evaluation_record
+
+    label = np.zeros((4, 4), np.uint8)
+    result = evaluate_predictions([EvalFrame("f", label, label)])
+    evals = []
+    for name, trained in (("rgb", ["d1", "d2"]), ("ssma", ["d2", "d3"])):
+        record = evaluation_record(result, data=None, split="val", checkpoint=None, depth=None, encoding=None,
+                                   predictions=False, drives=["d3"], model={"step": 40, "trained_drives": trained})
+        evals.append(Evaluation(name, name, None, tmp_path / name, record))
+    report = build_report(group_evaluations(evals))
+    assert report["warnings"] == ["`ssma` trained on scored drives: d3 (its scores are not held-out scores)"]
+    md = render_markdown(report)
+    assert "`rgb` trained on 2 drives: `d1`, `d2`." in md and "Scored drives (1): `d3`." in md
+    assert "held-out" in md.split("## Notes")[1]

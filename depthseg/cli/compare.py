@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     report = write_report(args.eval, args.out, baseline=args.baseline, examples=args.examples,
                           overwrite=args.overwrite)
     print(format_summary(report))
-    for note in report["notes"]:
+    for note in [*report["warnings"], *report["notes"]]:
         print(f"note: {note}")
     print(f"wrote {args.out / 'report.md'}, report.json and {len(report['figures'])} figures")
     return 0

@@ -37,11 +37,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder (match-raw or import-cityscapes output)")
     p.add_argument("--split", choices=("all", *SPLITS), default="val", help="frames to score (default val)")
     p.add_argument("--depth", default=None, metavar="SOURCE",
-                   help="depth source folder under DATA/depth/ for an RGB-D model (recorded for the report)")
+                   help="depth source folder under DATA/depth/ for a depth or RGB-D model (default: the one it was "
+                        "trained on; with --predictions: the one they used, recorded for the report)")
     p.add_argument("--out", type=Path, required=True, help="results folder")
     p.add_argument("--save-predictions", action="store_true", help="write pred/ and pred_color/ PNGs")
     p.add_argument("--device", default="cpu", help="torch device for --checkpoint (default cpu)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+
+
+def training_drives(info: dict) -> list[str] | None:
+    """The raw drives of the checkpoint's training split, when its dataset is still where the config says."""
+    from depthseg.data.layout import DatasetLayout
+    from depthseg.errors import DepthsegError
+    from depthseg.segmentation.evaluate import frame_drives
+
+    if not info.get("data") or not info.get("train_split"):
+        return None
+    layout = DatasetLayout(info["data"])
+    try:
+        return frame_drives(layout, layout.read_split(info["train_split"]))
+    except DepthsegError:
+        return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,19 +74,24 @@ def run(args: argparse.Namespace) -> int:
     if args.out.is_dir() and any(args.out.iterdir()) and not args.overwrite:  # say so before loading a model
         raise DepthsegError(f"{args.out}: output folder exists and is not empty; pass --overwrite to replace it")
     ids = dataset_frames(layout, args.split)
-    encoding = None
+    encoding, model, depth = None, None, args.depth
     if args.checkpoint is not None:
         segmenter = load_segmenter(args.checkpoint, device=args.device)
-        encoding = segmenter.encoding_name
-        if segmenter.needs_depth and args.depth is None:
-            raise DepthsegError(f"{args.checkpoint}: the model takes {encoding} depth; pass --depth SOURCE "
-                                f"(a folder under {layout.root / 'depth'})")
-        predictor = functools.partial(segmenter, depth_source=args.depth)
+        encoding, model = segmenter.encoding_name, dict(segmenter.info)
+        if segmenter.needs_depth and depth is None:
+            depth = model.get("depth_source")  # the source it was trained on
+            if not depth or not (layout.root / "depth" / depth).is_dir():
+                raise DepthsegError(f"{args.checkpoint}: the model takes {encoding} depth and {layout.root / 'depth'}"
+                                    f" has no {depth or 'trained-on'} folder; pass --depth SOURCE")
+        if not segmenter.needs_depth:
+            depth = None  # an RGB model used no depth, whatever was passed
+        model["trained_drives"] = training_drives(model)
+        predictor = functools.partial(segmenter, depth_source=depth)
     else:
         predictor = SavedPredictions(args.predictions)
     record = evaluate_to_folder(layout, ids, predictor, args.out, split=args.split, checkpoint=args.checkpoint,
-                                depth=args.depth, encoding=encoding, save_predictions=args.save_predictions,
-                                overwrite=args.overwrite)
+                                depth=depth, encoding=encoding, save_predictions=args.save_predictions,
+                                overwrite=args.overwrite, model=model)
     print(format_table(record))
     print(f"wrote {args.out / MARKER} ({len(ids)} frames)" + (", pred/ and pred_color/" if args.save_predictions
                                                              else ""))

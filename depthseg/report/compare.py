@@ -97,7 +97,16 @@ def build_report(groups: Sequence[ModelGroup], baseline: str | None = None) -> d
                 for c in class_names if entry["iou_diff"]["all"][c] is not None]
         helps[model] = sorted(rows, key=lambda r: -r["diff"])
     first = groups[0].first
+    notes = []
+    scored = set(first.metrics.get("drives") or ())
+    for g in groups:
+        for e in g.runs:
+            seen = scored & set((e.metrics.get("model") or {}).get("trained_drives") or ())
+            if seen:
+                notes.append(f"`{e.name}` trained on scored drives: {', '.join(sorted(seen))} (its scores are not "
+                             f"held-out scores)")
     return {
+        "warnings": notes,
         "kind": KIND,
         "version": VERSION,
         "baseline": baseline,
@@ -108,7 +117,8 @@ def build_report(groups: Sequence[ModelGroup], baseline: str | None = None) -> d
         "evaluations": [{"name": e.name, "model": e.model, "seed": e.seed, "folder": str(e.folder),
                          "checkpoint": e.metrics.get("checkpoint"), "depth": e.metrics.get("depth"),
                          "encoding": e.metrics.get("encoding"), "frames": len(e.metrics["frames"]),
-                         "drives": e.metrics.get("drives")}
+                         "drives": e.metrics.get("drives"), "step": (e.metrics.get("model") or {}).get("step"),
+                         "trained_drives": (e.metrics.get("model") or {}).get("trained_drives")}
                         for g in groups for e in g.runs],
         "models": models,
         "depth_helps_most": helps,
@@ -206,12 +216,18 @@ def render_markdown(report: dict, figures: dict[str, str] | None = None, notes: 
                   "models used; the white line is the lidar's top-most return in each column (above it: the "
                   "upper scene).", "", f"![examples]({figures['qualitative']})"]
     lines += ["", "## Evaluations", ""]
-    lines += _table(["name", "folder", "checkpoint", "depth", "encoding", "frames"],
+    lines += _table(["name", "folder", "checkpoint", "training steps", "depth", "encoding", "frames"],
                     [[f"`{e['name']}`", f"`{e['folder']}`", f"`{e['checkpoint']}`" if e["checkpoint"] else "-",
-                      e["depth"] or "-", e["encoding"] or "-", str(e["frames"])] for e in report["evaluations"]])
+                      "-" if e["step"] is None else str(e["step"]), e["depth"] or "-", e["encoding"] or "-",
+                      str(e["frames"])] for e in report["evaluations"]])
     drives = report["evaluations"][0].get("drives")
     if drives:
         lines += ["", f"Scored drives ({len(drives)}): " + ", ".join(f"`{d}`" for d in drives) + "."]
+    for e in report["evaluations"]:
+        if e.get("trained_drives"):
+            lines += ["", f"`{e['name']}` trained on {len(e['trained_drives'])} drives: "
+                      + ", ".join(f"`{d}`" for d in e["trained_drives"]) + "."]
+    notes = [*report.get("warnings", ()), *notes]
     if notes:
         lines += ["", "## Notes", "", *(f"- {n}" for n in notes)]
     return "\n".join(lines) + "\n"

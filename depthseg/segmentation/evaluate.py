@@ -12,7 +12,9 @@ tested with hand-made maps; :func:`dataset_frames_for` reads labels and lidar fr
      "miou": float, "pixel_accuracy": float, "iou": {name: float | null}, "excluded": [names], "pixels": int,
      "confusion": [[int] * 19] * 19 (rows ground truth, columns prediction),
      "regions": {"upper": {same keys + "miou_populated", "populated"}, "lower": {...}} | null (no lidar),
-     "frames": [ids], "drives": [raw drives of the frames] | null, "predictions": "pred" | null}
+     "frames": [ids], "drives": [raw drives of the frames] | null, "predictions": "pred" | null,
+     "model": {"step", "arch", "modality", "backbone", "depth_source" (trained on), "encoding", "resize", "data",
+               "train_split", "trained_drives"} | null (saved predictions)}
 
 With ``save_predictions``: ``DIR/pred/<id>.png`` (train ids, uint8, the size of the label) and
 ``DIR/pred_color/<id>.png`` (Cityscapes palette).
@@ -117,7 +119,8 @@ def frame_drives(layout: DatasetLayout, ids: Sequence[str]) -> list[str] | None:
 
 def evaluation_record(result: dict, *, data: str | Path | None, split: str | None, checkpoint: str | Path | None,
                       depth: str | None, encoding: str | None, predictions: bool,
-                      class_names: Sequence[str] = TRAIN_CLASS_NAMES, drives: Sequence[str] | None = None) -> dict:
+                      class_names: Sequence[str] = TRAIN_CLASS_NAMES, drives: Sequence[str] | None = None,
+                      model: dict | None = None) -> dict:
     """``metrics.json``'s content: :func:`evaluate_predictions`' result with what the report needs to find the
     images, labels and depth maps again."""
     record = {
@@ -135,6 +138,7 @@ def evaluation_record(result: dict, *, data: str | Path | None, split: str | Non
     record.update({k: v for k, v in result.items() if k != "frames"})
     record["frames"] = list(result["frames"])
     record["drives"] = None if drives is None else list(drives)
+    record["model"] = model
     record["predictions"] = PRED_DIR if predictions else None
     return record
 
@@ -189,9 +193,13 @@ def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: Pre
 def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: Predictor, out: str | Path, *,
                        split: str | None, checkpoint: str | Path | None = None, depth: str | None = None,
                        encoding: str | None = None, save_predictions: bool = False, overwrite: bool = False,
-                       progress: bool = True) -> dict:
+                       progress: bool = True, model: dict | None = None) -> dict:
     """Score the frames and publish ``out`` (``metrics.json``, ``table.txt``, optional ``pred/``, ``pred_color/``)
     atomically; an existing evaluation folder is replaced only with ``overwrite``.
+
+    Args:
+        model: what the checkpoint says about the model (recorded as ``model``), e.g.
+            :attr:`depthseg.segmentation.inference.Segmenter.info` with ``trained_drives``.
 
     Returns:
         the ``metrics.json`` record.
@@ -208,7 +216,8 @@ def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: Pre
                       disable=not progress)
         result = evaluate_predictions(frames, on_frame=writer)
         record = evaluation_record(result, data=layout.root, split=split, checkpoint=checkpoint, depth=depth,
-                                   encoding=encoding, predictions=save_predictions, drives=frame_drives(layout, ids))
+                                   encoding=encoding, predictions=save_predictions, drives=frame_drives(layout, ids),
+                                   model=model)
         atomic_write_text(stage.path / "table.txt", format_table(result) + "\n")
         atomic_write_json(stage.path / MARKER, record)
         stage.publish()

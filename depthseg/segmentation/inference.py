@@ -82,6 +82,7 @@ class Segmenter:
             from depthseg.encodings import normalise_rgb as normalize_rgb
         self.normalize_rgb = normalize_rgb
         self.device = torch.device(device)
+        self.info: dict = {}  # what the checkpoint says about the model (load_segmenter fills it)
 
     @property
     def needs_depth(self) -> bool:
@@ -161,8 +162,16 @@ def _resize_depth(depth: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> tu
     return out, K
 
 
+MODALITY_INPUTS = {"rgb": ("rgb",), "depth": ("depth",), "rgbd": ("rgb", "depth")}
+
+
 def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> Segmenter:
-    """Rebuild a trained segmenter from a training checkpoint.
+    """Rebuild a trained segmenter from a ``train-seg`` checkpoint
+    (``depthseg.segmentation.build.model_from_checkpoint``).
+
+    The segmenter reads what the config says (``rgb``, ``depth``, ``rgbd``), with the config's depth encoding and
+    at the config's ``augment.resize`` scale; ``info`` holds what the evaluation records (step, architecture,
+    modality, the trained depth source, the training data and split).
 
     Raises:
         DepthsegError: the checkpoint is missing or not a segmentation checkpoint.
@@ -174,5 +183,14 @@ def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> Segmenter:
         from depthseg.segmentation.build import model_from_checkpoint
     except ImportError as e:  # the segmentation training code is not in this tree
         raise DepthsegError(f"{path}: this build has no segmentation model builder ({e})") from None
-    built = model_from_checkpoint(path)
-    return Segmenter(built.model, modalities=built.modalities, encoding=built.encoding, device=device)
+    built = model_from_checkpoint(path, device=device)
+    cfg = built.config
+    inputs = MODALITY_INPUTS[built.modality]
+    segmenter = Segmenter(built.model, modalities=inputs, encoding=built.encoding if "depth" in inputs else None,
+                          device=device, scale=cfg.augment.resize)
+    segmenter.info = {"step": built.step, "arch": cfg.model.arch, "modality": built.modality,
+                      "backbone": cfg.model.backbone, "depth_source": built.depth_source or None,
+                      "encoding": segmenter.encoding_name,
+                      "encoding_description": built.encoding.describe() if "depth" in inputs else None,
+                      "resize": cfg.augment.resize, "data": cfg.data.root, "train_split": cfg.data.train_split}
+    return segmenter
