@@ -12,7 +12,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from depthseg.cli import demo, depth, evaluate_depth, match_raw, synth, train_toy
+from depthseg.cli import demo, depth, evaluate_depth, import_cityscapes, match_raw, synth, train_seg, train_toy
 from depthseg.errors import DepthsegError
 
 COMMANDS = {
@@ -21,6 +21,8 @@ COMMANDS = {
     "depth": depth,
     "evaluate-depth": evaluate_depth,
     "train-toy": train_toy,
+    "train-seg": train_seg,
+    "import-cityscapes": import_cityscapes,
     "demo": demo,
 }
 

@@ -82,6 +82,7 @@ class JointTransform:
             ops.append(A.HorizontalFlip(p=0.5))
         if train and cfg.photometric:
             ops.append(A.ColorJitter(brightness=0.25, contrast=0.25, saturation=0.25, hue=0.02, p=0.8))
+        self.identity = not ops
         self.pipeline = A.Compose(ops, additional_targets={"depth": "mask"}, mask_interpolation=cv2.INTER_NEAREST,
                                   keypoint_params=A.KeypointParams(format="xy", remove_invisible=False),
                                   seed=0)
@@ -97,6 +98,9 @@ class JointTransform:
         Returns:
             the same keys (``image``, ``label``, ``depth``, ``K``) transformed; absent inputs stay absent.
         """
+        if self.identity:  # validation at the stored size
+            out = {"label": label, "image": image, "depth": depth, "K": None if K is None else np.array(K, float)}
+            return {k: v for k, v in out.items() if v is not None}
         self.pipeline.set_random_seed(int(np.random.randint(0, 2**31 - 1)))
         # pads write 0 into every mask: shift the label by one so that a pad becomes 255 (ignore) again
         shifted = (label.astype(np.uint16) + 1).astype(np.uint8)

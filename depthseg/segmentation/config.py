@@ -1,0 +1,122 @@
+"""The segmentation training config (``depthseg train-seg``): frozen dataclasses, one section each.
+
+One class serves every stage: ``model.arch`` picks AdapNet++ (stage 1, on ``model.input`` RGB or depth) or SSMA
+(stage 2, initialised from the two experts of ``fusion``). Every YAML file under ``configs/`` lists every key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+from depthseg.encodings import DepthEncoding
+from depthseg.engine.config import ConfigError, TrainConfig
+from depthseg.segmentation.transforms import AugmentConfig
+
+ARCHS = ("adapnet_pp", "ssma")
+BACKBONES = ("resnet50", "resnet34", "resnet18")
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """The ``model:`` section.
+
+    Attributes:
+        arch: ``adapnet_pp`` (one modality) or ``ssma`` (RGB + depth).
+        input: what an ``adapnet_pp`` reads: ``rgb`` or ``depth`` (the encoded depth of ``data.depth_source``).
+        backbone: ``resnet50`` (the paper's), ``resnet34`` or ``resnet18`` (light CPU presets).
+        width: channel multiplier of every layer (1.0 = the paper's).
+        weights: ``imagenet`` (torchvision's ImageNet body weights, also for the depth expert as the authors did)
+            or ``none``.
+        rates: multiscale dilation rates, ``released`` (all 2) or ``paper``.
+        aspp_rates: eASPP rates, (3, 6, 12) or (6, 12, 18) (the 19-class Cityscapes models).
+        dropout: dropout after block 4 (0.7).
+        num_classes: 19 (Cityscapes / KITTI train ids).
+    """
+
+    arch: Literal["adapnet_pp", "ssma"] = "adapnet_pp"
+    input: Literal["rgb", "depth"] = "rgb"
+    backbone: Literal["resnet50", "resnet34", "resnet18"] = "resnet50"
+    width: float = 1.0
+    weights: Literal["imagenet", "none"] = "imagenet"
+    rates: Literal["released", "paper"] = "released"
+    aspp_rates: tuple[int, int, int] = (3, 6, 12)
+    dropout: float = 0.7
+    num_classes: int = 19
+
+    @property
+    def modality(self) -> str:
+        """``rgb``, ``depth`` or ``rgbd``: what the model reads."""
+        return "rgbd" if self.arch == "ssma" else self.input
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig:
+    """The ``data:`` section.
+
+    Attributes:
+        root: the dataset folder (``match-raw`` / ``import-cityscapes`` output).
+        train_split: split of the training frames. val_split: split validated on during training (empty = none).
+        depth_source: folder under ``depth/`` the depth input comes from (depth and RGB-D models).
+    """
+
+    root: str = "kitti_rgbd"
+    train_split: str = "train"
+    val_split: str = "val"
+    depth_source: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class LossConfig:
+    """The ``loss:`` section: cross-entropy (ignore 255) on the output and the two auxiliary heads.
+
+    Attributes:
+        aux_weights: weights of the 1/4 and 1/8 auxiliary losses (0.6, 0.5).
+        class_weights: 19 per-class weights, or empty for none.
+    """
+
+    aux_weights: tuple[float, float] = (0.6, 0.5)
+    class_weights: tuple[float, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class FusionConfig:
+    """The ``fusion:`` section (SSMA, stage 2).
+
+    Attributes:
+        rgb_checkpoint, depth_checkpoint: stage-1 AdapNet++ checkpoints whose encoders initialise SSMA's
+            (empty: no initialisation, e.g. for a smoke test).
+        experts: ``frozen`` (the released protocol: the experts' weights and BatchNorm statistics fixed) or
+            ``finetune`` (the published protocol: trained with ``expert_lr_scale`` times the learning rate).
+        expert_lr_scale: learning-rate factor of the experts when fine-tuned (0.1).
+    """
+
+    rgb_checkpoint: str = ""
+    depth_checkpoint: str = ""
+    experts: Literal["frozen", "finetune"] = "frozen"
+    expert_lr_scale: float = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class SegConfig:
+    """A complete segmentation training config."""
+
+    train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
+    model: ModelConfig = dataclasses.field(default_factory=ModelConfig)
+    data: DataConfig = dataclasses.field(default_factory=DataConfig)
+    depth: DepthEncoding = dataclasses.field(default_factory=DepthEncoding)
+    augment: AugmentConfig = dataclasses.field(default_factory=AugmentConfig)
+    loss: LossConfig = dataclasses.field(default_factory=LossConfig)
+    fusion: FusionConfig = dataclasses.field(default_factory=FusionConfig)
+
+    def __post_init__(self) -> None:
+        m = self.model
+        if m.modality != "rgb" and not self.data.depth_source:
+            raise ConfigError(f"data.depth_source: model {m.arch} ({m.modality}) needs a depth source, e.g. sgbm")
+        if self.loss.class_weights and len(self.loss.class_weights) != m.num_classes:
+            raise ConfigError(f"loss.class_weights: expected {m.num_classes} values or none, "
+                              f"got {len(self.loss.class_weights)}")
+        if m.width <= 0 or not 0 <= m.dropout < 1:
+            raise ConfigError("model.width must be > 0 and model.dropout in [0, 1)")
+        if self.fusion.expert_lr_scale <= 0:
+            raise ConfigError("fusion.expert_lr_scale: must be > 0")

@@ -1,0 +1,117 @@
+"""The training tasks of the segmenter on the engine (``depthseg.engine``): stage 1 and stage 2.
+
+* Stage 1: AdapNet++ on RGB, or on the encoded depth of a depth source (``model.arch: adapnet_pp``).
+* Stage 2: SSMA (``model.arch: ssma``), its encoders initialised from the two stage-1 experts through the engine's
+  ``init_sources`` (key maps ``encoder.`` -> ``rgb_encoder.`` / ``depth_encoder.``), the fusion and decoder new;
+  the experts frozen (weights and BatchNorm statistics) or fine-tuned with ``fusion.expert_lr_scale`` times the
+  learning rate (parameter groups ``experts`` and ``fusion_decoder``).
+
+Validation (every ``train.val_every`` steps): ``val/miou`` and ``val/pixel_accuracy`` on ``data.val_split``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+from torch.utils.data import Dataset
+
+from depthseg.errors import DepthsegError
+from depthseg.segmentation.build import build_model, forward, read_checkpoint
+from depthseg.segmentation.config import SegConfig
+from depthseg.segmentation.dataset import SegmentationDataset
+from depthseg.segmentation.losses import SegmentationLoss
+from depthseg.segmentation.val_metrics import ConfusionMetric
+
+#: stage-2 key maps: a stage-1 AdapNet++'s encoder into SSMA's two encoders
+RGB_KEY_MAP = {"encoder.": "rgb_encoder."}
+DEPTH_KEY_MAP = {"encoder.": "depth_encoder."}
+
+
+def check_expert(path: str, cfg: SegConfig, modality: str) -> None:
+    """Refuse a stage-1 checkpoint that cannot initialise this SSMA's ``modality`` encoder (one line naming why)."""
+    _, expert = read_checkpoint(path)
+    m, e = cfg.model, expert.model
+    problems = []
+    if e.arch != "adapnet_pp" or e.input != modality:
+        problems.append(f"it is a {e.arch} on {e.modality}, not an AdapNet++ on {modality}")
+    for key in ("backbone", "width", "rates", "aspp_rates"):
+        if getattr(e, key) != getattr(m, key):
+            problems.append(f"model.{key} {getattr(e, key)!r} != {getattr(m, key)!r}")
+    if modality == "depth" and expert.depth != cfg.depth:
+        problems.append(f"its depth encoding differs ({expert.depth.describe()} vs {cfg.depth.describe()})")
+    if modality == "depth" and expert.data.depth_source != cfg.data.depth_source:
+        problems.append(f"data.depth_source {expert.data.depth_source!r} != {cfg.data.depth_source!r}")
+    if problems:
+        raise DepthsegError(f"{path}: cannot initialise the {modality} expert: {'; '.join(problems)}")
+
+
+class SegmentationTask:
+    """Stage 1 (AdapNet++) or stage 2 (SSMA) training of a :class:`SegConfig`."""
+
+    def __init__(self, cfg: SegConfig) -> None:
+        self.cfg = cfg
+        self._loss = SegmentationLoss(cfg.loss.aux_weights, cfg.loss.class_weights)
+        if cfg.model.arch == "ssma":
+            for path, modality in ((cfg.fusion.rgb_checkpoint, "rgb"), (cfg.fusion.depth_checkpoint, "depth")):
+                if path:
+                    check_expert(path, cfg, modality)
+
+    def _dataset(self, split: str, train: bool) -> SegmentationDataset:
+        c = self.cfg
+        return SegmentationDataset(c.data.root, split, modality=c.model.modality,  # type: ignore[arg-type]
+                                   depth_source=c.data.depth_source, encoding=c.depth, augment=c.augment, train=train)
+
+    def build_model(self) -> nn.Module:
+        model = build_model(self.cfg)
+        if self.cfg.model.arch == "ssma" and self.cfg.fusion.experts == "frozen":
+            model.freeze_experts()
+        return model
+
+    def train_dataset(self) -> Dataset:
+        return self._dataset(self.cfg.data.train_split, train=True)
+
+    def init_sources(self) -> list[Any]:
+        from depthseg.engine.checkpoint import InitSource
+
+        f = self.cfg.fusion
+        if self.cfg.model.arch != "ssma":
+            return []
+        sources = []
+        if f.rgb_checkpoint:
+            sources.append(InitSource(str(Path(f.rgb_checkpoint)), RGB_KEY_MAP))
+        if f.depth_checkpoint:
+            sources.append(InitSource(str(Path(f.depth_checkpoint)), DEPTH_KEY_MAP))
+        return sources
+
+    def param_groups(self, model: nn.Module) -> list[dict[str, Any]]:
+        if self.cfg.model.arch != "ssma":
+            return [{"params": [p for p in model.parameters() if p.requires_grad], "name": "all"}]
+        model = getattr(model, "module", model)  # unwrapped (DistributedDataParallel)
+        # frozen experts stay in eval mode through train() by themselves (ssma.SSMA.freeze_experts)
+        experts = [p for enc in (model.rgb_encoder, model.depth_encoder) for p in enc.parameters()]
+        ids = {id(p) for p in experts}
+        rest = [p for p in model.parameters() if id(p) not in ids and p.requires_grad]
+        groups = [{"params": rest, "name": "fusion_decoder", "lr_scale": 1.0}]
+        if self.cfg.fusion.experts == "finetune":
+            groups.append({"params": experts, "name": "experts", "lr_scale": self.cfg.fusion.expert_lr_scale})
+        return groups
+
+    def training_step(self, model: nn.Module, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return self._loss(forward(model, self.cfg, batch), batch["label"])  # type: ignore[arg-type]
+
+    def val_dataset(self) -> Dataset | None:
+        return self._dataset(self.cfg.data.val_split, train=False) if self.cfg.data.val_split else None
+
+    def val_metrics(self) -> dict[str, ConfusionMetric]:
+        n = self.cfg.model.num_classes
+        return {"miou": ConfusionMetric(n, "miou"), "pixel_accuracy": ConfusionMetric(n, "pixel_accuracy")}
+
+    def validation_step(self, model: nn.Module, batch: Mapping[str, torch.Tensor],
+                        metrics: Mapping[str, ConfusionMetric]) -> None:
+        pred = forward(model, self.cfg, batch)["out"].argmax(1)  # type: ignore[arg-type]
+        for metric in metrics.values():
+            metric.update(pred, batch["label"])
