@@ -83,9 +83,9 @@ class JointTransform:
         if train and cfg.photometric:
             ops.append(A.ColorJitter(brightness=0.25, contrast=0.25, saturation=0.25, hue=0.02, p=0.8))
         self.identity = not ops
-        self.pipeline = A.Compose(ops, additional_targets={"depth": "mask"}, mask_interpolation=cv2.INTER_NEAREST,
-                                  keypoint_params=A.KeypointParams(format="xy", remove_invisible=False),
-                                  seed=0)
+        self.pipeline = None if self.identity else A.Compose(
+            ops, additional_targets={"depth": "mask"}, mask_interpolation=cv2.INTER_NEAREST,
+            keypoint_params=A.KeypointParams(format="xy", remove_invisible=False), seed=0)
 
     def __call__(self, image: np.ndarray | None, label: np.ndarray, depth: np.ndarray | None = None,
                  K: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -98,7 +98,7 @@ class JointTransform:
         Returns:
             the same keys (``image``, ``label``, ``depth``, ``K``) transformed; absent inputs stay absent.
         """
-        if self.identity:  # validation at the stored size
+        if self.pipeline is None:  # validation at the stored size
             out = {"label": label, "image": image, "depth": depth, "K": None if K is None else np.array(K, float)}
             return {k: v for k, v in out.items() if v is not None}
         self.pipeline.set_random_seed(int(np.random.randint(0, 2**31 - 1)))
