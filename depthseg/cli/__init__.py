@@ -12,7 +12,19 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from depthseg.cli import compare, demo, depth, evaluate_depth, evaluate_seg, match_raw, predict, synth, train_toy
+from depthseg.cli import (
+    compare,
+    demo,
+    depth,
+    evaluate_depth,
+    evaluate_seg,
+    import_cityscapes,
+    match_raw,
+    predict,
+    synth,
+    train_seg,
+    train_toy,
+)
 from depthseg.errors import DepthsegError
 
 COMMANDS = {
@@ -21,6 +33,8 @@ COMMANDS = {
     "depth": depth,
     "evaluate-depth": evaluate_depth,
     "train-toy": train_toy,
+    "train-seg": train_seg,
+    "import-cityscapes": import_cityscapes,
     "evaluate-seg": evaluate_seg,
     "predict": predict,
     "compare": compare,
