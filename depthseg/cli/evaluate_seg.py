@@ -83,8 +83,8 @@ def run(args: argparse.Namespace) -> int:
             if not depth or not (layout.root / "depth" / depth).is_dir():
                 raise DepthsegError(f"{args.checkpoint}: the model takes {encoding} depth and {layout.root / 'depth'}"
                                     f" has no {depth or 'trained-on'} folder; pass --depth SOURCE")
-        if not segmenter.needs_depth:
-            depth = None  # an RGB model used no depth, whatever was passed
+        if not segmenter.needs_depth and depth is not None:
+            raise DepthsegError(f"{args.checkpoint}: the model reads RGB only; --depth {depth} would not be used")
         model["trained_drives"] = training_drives(model)
         predictor = functools.partial(segmenter, depth_source=depth)
     else:

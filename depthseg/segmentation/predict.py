@@ -73,6 +73,8 @@ def predict_images(segmenter: Segmenter, images: Sequence[Path], out: str | Path
     """
     if segmenter.needs_depth and depth_dir is None:
         raise DepthsegError(f"{checkpoint}: the model takes {segmenter.encoding_name} depth; pass --depth DIR")
+    if not segmenter.needs_depth and depth_dir is not None:
+        raise DepthsegError(f"{checkpoint}: the model reads RGB only; --depth {depth_dir} would not be used")
     if segmenter.needs_depth and segmenter.encoding_name == "hha" and calib is None:
         raise DepthsegError(f"{checkpoint}: the model takes HHA depth, which needs the camera matrix; pass --calib")
     stage = StagedDir(out, overwrite, marker=MARKER, tool="predict")
