@@ -69,7 +69,7 @@ def build_report(groups: Sequence[ModelGroup], baseline: str | None = None) -> d
     models: dict[str, dict] = {}
     for g in groups:
         runs = [e.metrics for e in g.runs]
-        depth = sorted({str(m.get("depth")) for m in runs})
+        depth = sorted({m.get("depth") or "none" for m in runs})  # the runs of a group should share one
         entry = {
             "runs": [e.name for e in g.runs],
             "folders": [str(e.folder) for e in g.runs],
@@ -170,7 +170,8 @@ def render_markdown(report: dict, figures: dict[str, str] | None = None, notes: 
     header += [SCORES["upper_miou_populated"][2], SCORES["lower_miou_populated"][2]]
     rows = []
     for name, m in models.items():
-        row = [f"`{name}`", str(m["depth"] or "none (RGB)"), str(len(m["runs"]))]
+        depth = m["depth"] or "none (RGB)"
+        row = [f"`{name}`", depth if isinstance(depth, str) else "mixed: " + ", ".join(depth), str(len(m["runs"]))]
         for key in ("miou", "pixel_accuracy", "upper_miou", "lower_miou"):
             row += [pct_stats(m["scores"][key]), "" if name == base else signed(m["diff"][key])]
         row += [pct_stats(m["scores"]["upper_miou_populated"]), pct_stats(m["scores"]["lower_miou_populated"])]
