@@ -32,6 +32,8 @@ class ModelConfig:
         aspp_rates: eASPP rates, (3, 6, 12) or (6, 12, 18) (the 19-class Cityscapes models).
         dropout: dropout after block 4 (0.7).
         num_classes: 19 (Cityscapes / KITTI train ids).
+        init_checkpoint: a ``train-seg`` checkpoint of the same architecture whose weights start this run, e.g. a
+            Cityscapes pretraining fine-tuned on KITTI (empty = none; only on a fresh start, not on resume).
     """
 
     arch: Literal["adapnet_pp", "ssma"] = "adapnet_pp"
@@ -43,6 +45,7 @@ class ModelConfig:
     aspp_rates: tuple[int, int, int] = (3, 6, 12)
     dropout: float = 0.7
     num_classes: int = 19
+    init_checkpoint: str = ""
 
     @property
     def modality(self) -> str:

@@ -49,12 +49,26 @@ def check_expert(path: str, cfg: SegConfig, modality: str) -> None:
         raise DepthsegError(f"{path}: cannot initialise the {modality} expert: {'; '.join(problems)}")
 
 
+def check_same_model(path: str, cfg: SegConfig) -> None:
+    """Refuse a ``model.init_checkpoint`` of another architecture or input (one line naming the differences)."""
+    _, other = read_checkpoint(path)
+    keys = ("arch", "input", "backbone", "width", "rates", "aspp_rates", "num_classes")
+    diff = [f"model.{k} {getattr(other.model, k)!r} != {getattr(cfg.model, k)!r}" for k in keys
+            if getattr(other.model, k) != getattr(cfg.model, k)]
+    if cfg.model.modality != "rgb" and other.depth.channels != cfg.depth.channels:
+        diff.append(f"depth channels {other.depth.channels} != {cfg.depth.channels}")
+    if diff:
+        raise DepthsegError(f"{path}: cannot initialise this model (model.init_checkpoint): {'; '.join(diff)}")
+
+
 class SegmentationTask:
     """Stage 1 (AdapNet++) or stage 2 (SSMA) training of a :class:`SegConfig`."""
 
     def __init__(self, cfg: SegConfig) -> None:
         self.cfg = cfg
         self._loss = SegmentationLoss(cfg.loss.aux_weights, cfg.loss.class_weights)
+        if cfg.model.init_checkpoint:
+            check_same_model(cfg.model.init_checkpoint, cfg)
         if cfg.model.arch == "ssma":
             for path, modality in ((cfg.fusion.rgb_checkpoint, "rgb"), (cfg.fusion.depth_checkpoint, "depth")):
                 if path:
@@ -78,9 +92,11 @@ class SegmentationTask:
         from depthseg.engine.checkpoint import InitSource
 
         f = self.cfg.fusion
-        if self.cfg.model.arch != "ssma":
-            return []
         sources = []
+        if self.cfg.model.init_checkpoint:  # every weight, e.g. from a Cityscapes pretraining
+            sources.append(InitSource(self.cfg.model.init_checkpoint, {"": ""}))
+        if self.cfg.model.arch != "ssma":
+            return sources
         if f.rgb_checkpoint:
             sources.append(InitSource(str(Path(f.rgb_checkpoint)), RGB_KEY_MAP))
         if f.depth_checkpoint:

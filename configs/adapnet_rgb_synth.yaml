@@ -1,0 +1,79 @@
+# Stage 1 CPU preset on the synthetic world (`make demo` writes demo_out/rgbd): AdapNet++ on RGB, a slim ResNet-18,
+# ~128x416 inputs, a few hundred steps. A complete config: every key is listed (adapnet_depth_synth.yaml and
+# ssma_synth.yaml take it as their base).
+train:
+  steps: 300
+  epochs: 1
+  batch_size: 4
+  lr: 0.002
+  optimizer: adam
+  momentum: 0.9
+  nesterov: false
+  weight_decay: 0.0
+  betas: [0.9, 0.999]
+  eps: 1.0e-08
+  schedule: poly
+  poly_power: 0.9
+  step_gamma: 0.1
+  step_every: 0
+  step_every_epochs: 0
+  warmup_steps: 0
+  warmup_factor: 0.001
+  grad_clip: 0.0
+  amp: none
+  sync_bn: false
+  find_unused_parameters: false
+  device: auto
+  deterministic: false
+  seed: 0
+  workers: 1
+  output_dir: runs/adapnet_rgb_synth
+  checkpoint_every: 100
+  keep_last: 1
+  val_every: 100
+  monitor: val/miou          # checkpoints/best.pt: the best validation mIoU
+  monitor_mode: max
+  log_every: 10
+  tensorboard: false
+  progress: true
+model:
+  arch: adapnet_pp
+  input: rgb
+  backbone: resnet18
+  width: 0.5
+  weights: none
+  rates: released
+  aspp_rates: [3, 6, 12]
+  dropout: 0.3
+  num_classes: 19
+  init_checkpoint: ""      # e.g. a Cityscapes pretraining's checkpoints/best.pt
+data:
+  root: demo_out/rgbd
+  train_split: train
+  val_split: val
+  depth_source: ""
+depth:                       # read only by depth and RGB-D models
+  name: hha
+  fill: ipbasic
+  jet_mode: inverse
+  jet_near: 2.0
+  jet_far: 80.0
+  hha_ground: camera
+  hha_camera_height: 1.66    # the synthetic rig's cameras
+  hha_gravity: estimate
+  depth_scale: 20.0
+augment:
+  resize: 0.35               # 1242x375 -> 435x131
+  scale: [0.85, 1.25]
+  crop: [128, 416]
+  flip: true
+  photometric: true
+  val_size: [128, 432]
+loss:
+  aux_weights: [0.6, 0.5]
+  class_weights: []
+fusion:
+  rgb_checkpoint: ""
+  depth_checkpoint: ""
+  experts: frozen
+  expert_lr_scale: 0.1

@@ -1,0 +1,15 @@
+# Stage 2 CPU preset on the synthetic world: SSMA from the two synthetic experts (train them first with
+# adapnet_rgb_synth.yaml and adapnet_depth_synth.yaml), experts frozen as in the released code.
+base: adapnet_rgb_synth.yaml
+train:
+  steps: 200
+  lr: 0.001
+  output_dir: runs/ssma_synth
+model:
+  arch: ssma
+data:
+  depth_source: sgbm
+fusion:
+  rgb_checkpoint: runs/adapnet_rgb_synth/checkpoints/best.pt
+  depth_checkpoint: runs/adapnet_depth_synth/checkpoints/best.pt
+  experts: frozen

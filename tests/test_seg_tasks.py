@@ -1,0 +1,153 @@
+"""Segmentation training on the engine: one short run of each stage, expert freezing, parameter groups, the model
+builder from checkpoints, and every shipped segmentation config."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+
+from depthseg.engine.config import load_config
+from depthseg.engine.trainer import fit
+from depthseg.errors import DepthsegError
+from depthseg.segmentation.build import model_from_checkpoint
+from depthseg.segmentation.config import SegConfig
+from depthseg.segmentation.tasks import SegmentationTask
+from tests.seg_fixtures import make_tiny_layout
+
+REPO = Path(__file__).resolve().parent.parent
+SEG_CONFIGS = sorted(p for p in (REPO / "configs").glob("*.yaml") if p.name != "toy.yaml")
+_TINY = ["model.width=0.25", "model.dropout=0.0", "augment.resize=1.0", "augment.scale=[0.9,1.1]",
+         "augment.crop=[32,64]", "augment.val_size=[48,96]", "train.batch_size=2", "train.workers=0",
+         "train.steps=2", "train.val_every=2", "train.checkpoint_every=0", "train.progress=false",
+         "train.log_every=1", "train.device=cpu"]
+
+
+def _scalars(run: Path) -> dict[str, list[float]]:
+    """``scalars.csv`` (rows of step, name, value) as name -> values in step order."""
+    out: dict[str, list[float]] = {}
+    for row in csv.DictReader((run / "scalars.csv").open()):
+        out.setdefault(row["name"], []).append(float(row["value"]))
+    return out
+
+
+def _config(tmp_path: Path, name: str, out: str, *extra: str) -> SegConfig:
+    return load_config(SegConfig, REPO / "configs" / name,
+                       [*_TINY, f"data.root={tmp_path / 'data'}", f"train.output_dir={tmp_path / out}", *extra])
+
+
+@pytest.fixture(scope="module")
+def experts(tmp_path_factory):
+    """Two stage-1 runs (RGB; HHA of sgbm) of two steps each on the tiny dataset: their best.pt paths."""
+    torch.set_num_threads(1)
+    tmp = tmp_path_factory.mktemp("seg")
+    make_tiny_layout(tmp / "data")
+    paths = {}
+    for name, out in (("adapnet_rgb_synth.yaml", "rgb"), ("adapnet_depth_synth.yaml", "depth")):
+        cfg = _config(tmp, name, out)
+        result = fit(SegmentationTask(cfg), cfg, log=lambda _: None)
+        assert result.exit_code == 0
+        assert result.best is not None and result.best.is_file()
+        paths[out] = result.best
+    return tmp, paths
+
+
+def test_stage1_runs_validate_and_rebuild(experts):
+    tmp, paths = experts
+    scalars = _scalars(tmp / "rgb")
+    assert "val/miou" in scalars and 0.0 <= scalars["val/miou"][-1] <= 1.0 and "val/pixel_accuracy" in scalars
+    seg = model_from_checkpoint(paths["depth"])
+    assert seg.modality == "depth" and seg.depth_source == "sgbm" and seg.encoding.name == "hha"
+    sample = seg.dataset(tmp / "data", "val")[0]
+    with torch.no_grad():
+        logits = seg({k: v[None] for k, v in sample.items()})
+    assert logits.shape == (1, 19, 48, 96) and torch.isfinite(logits).all()
+
+
+def _encoders(model):
+    return {k: v.clone() for k, v in model.state_dict().items() if k.startswith(("rgb_encoder.", "depth_encoder."))}
+
+
+def test_stage2_frozen_experts_stay_unchanged(experts):
+    tmp, paths = experts
+    cfg = _config(tmp, "ssma_synth.yaml", "ssma", f"fusion.rgb_checkpoint={paths['rgb']}",
+                  f"fusion.depth_checkpoint={paths['depth']}", "fusion.experts=frozen")
+    result = fit(SegmentationTask(cfg), cfg, log=lambda _: None)
+    assert result.exit_code == 0
+    trained = model_from_checkpoint(tmp / "ssma" / "checkpoints" / "last.pt").model
+    rgb = model_from_checkpoint(paths["rgb"]).model.state_dict()
+    depth = model_from_checkpoint(paths["depth"]).model.state_dict()
+    for key, value in _encoders(trained).items():  # weights and BatchNorm statistics as the experts had them
+        prefix, rest = key.split(".", 1)
+        source = rgb if prefix == "rgb_encoder" else depth
+        assert torch.equal(value, source["encoder." + rest]), key
+
+
+def test_stage2_finetune_groups_and_lower_lr(experts):
+    tmp, paths = experts
+    cfg = _config(tmp, "ssma_synth.yaml", "ssma_ft", f"fusion.rgb_checkpoint={paths['rgb']}",
+                  f"fusion.depth_checkpoint={paths['depth']}", "fusion.experts=finetune",
+                  "fusion.expert_lr_scale=0.1")
+    task = SegmentationTask(cfg)
+    model = task.build_model()
+    groups = {g["name"]: g for g in task.param_groups(model)}
+    assert groups["experts"]["lr_scale"] == 0.1 and groups["fusion_decoder"]["lr_scale"] == 1.0
+    n = sum(p.numel() for g in groups.values() for p in g["params"])
+    assert n == sum(p.numel() for p in model.parameters())
+    result = fit(task, cfg, log=lambda _: None)
+    assert result.exit_code == 0
+    scalars = _scalars(tmp / "ssma_ft")
+    lr = list(zip(scalars["lr/experts"], scalars["lr/fusion_decoder"]))
+    assert lr and all(abs(e - 0.1 * f) < 1e-12 for e, f in lr)
+
+
+def test_stage2_refuses_mismatched_experts(experts):
+    tmp, paths = experts
+    with pytest.raises(DepthsegError, match="cannot initialise the depth expert: it is a adapnet_pp on rgb"):
+        SegmentationTask(_config(tmp, "ssma_synth.yaml", "bad", f"fusion.rgb_checkpoint={paths['rgb']}",
+                                 f"fusion.depth_checkpoint={paths['rgb']}"))
+    with pytest.raises(DepthsegError, match="depth encoding differs"):
+        SegmentationTask(_config(tmp, "ssma_synth.yaml", "bad", f"fusion.depth_checkpoint={paths['depth']}",
+                                 "fusion.rgb_checkpoint=", "depth.name=jet"))
+
+
+def test_init_checkpoint_starts_from_trained_weights(experts):
+    tmp, paths = experts
+    cfg = _config(tmp, "adapnet_rgb_synth.yaml", "init", f"model.init_checkpoint={paths['rgb']}",
+                  "train.steps=1", "train.val_every=0", "train.monitor=")
+    task = SegmentationTask(cfg)
+    assert [s.key_map for s in task.init_sources()] == [{"": ""}]
+    with pytest.raises(DepthsegError, match="model.input 'rgb' != 'depth'"):
+        SegmentationTask(_config(tmp, "adapnet_depth_synth.yaml", "init2", f"model.init_checkpoint={paths['rgb']}"))
+
+
+def test_loss_terms_and_ignore():
+    from depthseg.segmentation.losses import SegmentationLoss
+
+    logits = torch.zeros(1, 19, 2, 2, requires_grad=True)
+    label = torch.tensor([[[0, 255], [255, 255]]])
+    out = SegmentationLoss()({"out": logits, "aux_4": logits, "aux_8": logits}, label)
+    expected = torch.log(torch.tensor(19.0))
+    assert torch.allclose(out["ce"], expected) and torch.allclose(out["total"], expected * 2.1)
+
+
+def test_val_metric_leaves_absent_classes_out():
+    from depthseg.segmentation.val_metrics import ConfusionMetric
+
+    m = ConfusionMetric(19, "miou")
+    m.update(torch.tensor([[0, 0, 1, 1]]), torch.tensor([[0, 1, 1, 255]]))
+    # class 0: tp 1, union 2 -> 0.5; class 1: tp 1, union 2 -> 0.5 (pred 1 on an ignored pixel counts nowhere)
+    assert abs(m.compute().item() - 0.5) < 1e-9
+    acc = ConfusionMetric(19, "pixel_accuracy")
+    acc.update(torch.tensor([[0, 0, 1, 1]]), torch.tensor([[0, 1, 1, 255]]))
+    assert abs(acc.compute().item() - 2 / 3) < 1e-9
+
+
+def test_every_shipped_config_loads():
+    assert len(SEG_CONFIGS) >= 9
+    for path in SEG_CONFIGS:
+        cfg = load_config(SegConfig, path, [])
+        assert cfg.train.monitor == "val/miou", path.name
+        assert (cfg.model.modality == "rgb") == (cfg.data.depth_source == ""), path.name
