@@ -1,10 +1,10 @@
-# Stage 1 CPU preset on the synthetic world (`make demo` writes demo_out/rgbd): AdapNet++ on RGB, a slim ResNet-18,
+# Stage 1 CPU preset on the synthetic world (`make demo` writes demo_out/rgbd): AdapNet++ on RGB, a slim ResNet-18 (width 0.25),
 # ~128x416 inputs, a few hundred steps. A complete config: every key is listed (adapnet_depth_synth.yaml and
 # ssma_synth.yaml take it as their base).
 train:
-  steps: 300
+  steps: 200
   epochs: 1
-  batch_size: 4
+  batch_size: 2
   lr: 0.002
   optimizer: adam
   momentum: 0.9
@@ -40,7 +40,7 @@ model:
   arch: adapnet_pp
   input: rgb
   backbone: resnet18
-  width: 0.5
+  width: 0.25
   weights: none
   rates: released
   aspp_rates: [3, 6, 12]

@@ -2,7 +2,7 @@
 # adapnet_rgb_synth.yaml and adapnet_depth_synth.yaml), experts frozen as in the released code.
 base: adapnet_rgb_synth.yaml
 train:
-  steps: 200
+  steps: 150
   lr: 0.001
   output_dir: runs/ssma_synth
 model:
