@@ -11,7 +11,7 @@ import torch
 from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_png
 from depthseg.io.images import read_png_unchanged
-from depthseg.segmentation.inference import Segmenter
+from depthseg.segmentation.inference import FramePredictor
 from depthseg.segmentation.predict import find_images, predict_images
 
 
@@ -33,16 +33,16 @@ def _to01(rgb):
 def test_segmenter_pads_and_crops_back():
     rgb = np.zeros((21, 45, 3), np.uint8)
     rgb[:, :10, 0] = 255
-    seg = Segmenter(RedIsCar(), normalize_rgb=_to01)
+    seg = FramePredictor(RedIsCar(), normalize_rgb=_to01)
     pred = seg.predict(rgb)
     assert pred.shape == (21, 45) and pred.dtype == np.uint8
     assert (pred[:, :10] == 13).all() and (pred[:, 10:] == 0).all()
     assert seg.predict(rgb, shape=(42, 90))[:, :20].min() == 13   # logits resized to a label's size
-    half = Segmenter(RedIsCar(), normalize_rgb=_to01, scale=0.5)  # a model trained on half-size frames
+    half = FramePredictor(RedIsCar(), normalize_rgb=_to01, scale=0.5)  # a model trained on half-size frames
     assert half.input_size((21, 45)) == (10, 22)
     assert (half.predict(rgb)[:, :8] == 13).all() and (half.predict(rgb)[:, 12:] == 0).all()
     with pytest.raises(ValueError, match="encoding"):
-        Segmenter(RedIsCar(), modalities=("rgb", "depth"))
+        FramePredictor(RedIsCar(), modalities=("rgb", "depth"))
 
 
 def test_kitti_submission_writes_label_ids(tmp_path):
@@ -52,7 +52,7 @@ def test_kitti_submission_writes_label_ids(tmp_path):
         rgb[:, :8, 2] = 255  # red (files are BGR)
         atomic_write_png(images / f"{i:06d}_10.png", rgb)
     out = tmp_path / "submission"
-    seg = Segmenter(RedIsCar(), normalize_rgb=_to01)
+    seg = FramePredictor(RedIsCar(), normalize_rgb=_to01)
     assert predict_images(seg, find_images(images, kitti_names=True), out, kitti_submission=True) == 2
     ids = read_png_unchanged(out / "000001_10.png")
     assert ids.dtype == np.uint8 and set(np.unique(ids[:, :8])) == {26} and set(np.unique(ids[:, 8:])) == {7}
@@ -86,7 +86,7 @@ def test_real_ssma_through_depth_input_and_evaluation(tmp_path):
         (data / "calib" / f"{fid}.json").write_text(json.dumps(
             {"K": [[40.0, 0, W / 2], [0, 40.0, H / 2], [0, 0, 1]], "image_size": [W, H]}))
     model = ssma.ssma(backbone="resnet18", width=0.125, depth_channels=1)
-    seg = Segmenter(model, modalities=("rgb", "depth"), encoding=DepthEncoding(name="depth", fill="none"))
+    seg = FramePredictor(model, modalities=("rgb", "depth"), encoding=DepthEncoding(name="depth", fill="none"))
     layout = DatasetLayout(data)
     predictor = lambda layout, fid, shape: seg(layout, fid, shape, depth_source="sgbm")  # noqa: E731
     r = evaluate_predictions(dataset_frames_for(layout, ["a", "b"], predictor))

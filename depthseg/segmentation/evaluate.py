@@ -178,11 +178,11 @@ def upper_mask_of(layout: DatasetLayout, frame_id: str) -> np.ndarray | None:
     return upper_scene_mask(read_depth_png(path))
 
 
-# A predictor maps (layout, frame id, label shape) to [H, W] train ids; inference.Segmenter is one.
-Predictor = Callable[[DatasetLayout, str, tuple[int, int]], np.ndarray]
+# A predictor maps (layout, frame id, label shape) to [H, W] train ids; inference.FramePredictor is one.
+PredictFn = Callable[[DatasetLayout, str, tuple[int, int]], np.ndarray]
 
 
-def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: Predictor) -> Iterator[EvalFrame]:
+def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: PredictFn) -> Iterator[EvalFrame]:
     """Frames of a dataset with the predictor's prediction, its label and its upper-scene mask."""
     for fid in ids:
         label = read_train_ids(layout.semantic(fid))
@@ -190,7 +190,7 @@ def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: Pre
         yield EvalFrame(fid, pred, label, upper_mask_of(layout, fid))
 
 
-def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: Predictor, out: str | Path, *,
+def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: PredictFn, out: str | Path, *,
                        split: str | None, checkpoint: str | Path | None = None, depth: str | None = None,
                        encoding: str | None = None, save_predictions: bool = False, overwrite: bool = False,
                        progress: bool = True, model: dict | None = None) -> dict:
@@ -199,7 +199,7 @@ def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: Pre
 
     Args:
         model: what the checkpoint says about the model (recorded as ``model``), e.g.
-            :attr:`depthseg.segmentation.inference.Segmenter.info` with ``trained_drives``.
+            :attr:`depthseg.segmentation.inference.FramePredictor.info` with ``trained_drives``.
 
     Returns:
         the ``metrics.json`` record.

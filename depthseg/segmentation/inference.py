@@ -1,9 +1,10 @@
 """Run a trained segmenter on frames: the thin glue between a checkpoint and the evaluation or prediction code.
 
-A :class:`Segmenter` wraps the model a checkpoint rebuilds (``depthseg.segmentation.build.model_from_checkpoint``)
-and predicts ``[H, W]`` train ids for an RGB image and, for an RGB-D model, its depth input (the one
-``depthseg.encodings.depth_input`` function). The image is padded to a multiple of the network's stride, and the
-logits are cropped back and resized (nearest) to the label's size.
+A :class:`FramePredictor` wraps the model a checkpoint rebuilds (``depthseg.segmentation.build.
+model_from_checkpoint``) and predicts ``[H, W]`` train ids for an RGB image and/or its depth input (from the one
+``depthseg.encodings.depth_input`` function): the image is resized by the training scale (``augment.resize``),
+padded to a multiple of the network's stride, and the logits are cropped back and resized (bilinear) to the
+label's size before the argmax, so scores are always taken at the label's resolution.
 
 :class:`SavedPredictions` is the other predictor: PNGs of train ids written earlier (``evaluate-seg --predictions``).
 """
@@ -49,7 +50,7 @@ class SavedPredictions:
 MODALITIES = (("rgb",), ("depth",), ("rgb", "depth"))
 
 
-class Segmenter:
+class FramePredictor:
     """A model in eval mode that maps an image and/or its depth input to train ids.
 
     Args:
@@ -165,7 +166,7 @@ def _resize_depth(depth: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> tu
 MODALITY_INPUTS = {"rgb": ("rgb",), "depth": ("depth",), "rgbd": ("rgb", "depth")}
 
 
-def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> Segmenter:
+def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> FramePredictor:
     """Rebuild a trained segmenter from a ``train-seg`` checkpoint
     (``depthseg.segmentation.build.model_from_checkpoint``).
 
@@ -186,7 +187,7 @@ def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> Segmenter:
     built = model_from_checkpoint(path, device=device)
     cfg = built.config
     inputs = MODALITY_INPUTS[built.modality]
-    segmenter = Segmenter(built.model, modalities=inputs, encoding=built.encoding if "depth" in inputs else None,
+    segmenter = FramePredictor(built.model, modalities=inputs, encoding=built.encoding if "depth" in inputs else None,
                           device=device, scale=cfg.augment.resize)
     segmenter.info = {"step": built.step, "arch": cfg.model.arch, "modality": built.modality,
                       "backbone": cfg.model.backbone, "depth_source": built.depth_source or None,

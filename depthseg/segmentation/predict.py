@@ -21,7 +21,7 @@ from depthseg.io.images import read_rgb
 from depthseg.io.labels import colorize_train_ids, train_ids_to_label_ids
 from depthseg.io.staging import StagedDir
 from depthseg.segmentation.evaluate import PRED_COLOR_DIR, PRED_DIR
-from depthseg.segmentation.inference import Segmenter
+from depthseg.segmentation.inference import FramePredictor
 
 MARKER = "predict.json"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -62,7 +62,7 @@ def read_intrinsics(calib: Path | None, name: str) -> np.ndarray | None:
         raise DepthsegError(f"{path}: needs K, a 3x3 matrix ({e})") from None
 
 
-def predict_images(segmenter: Segmenter, images: Sequence[Path], out: str | Path, *, depth_dir: Path | None = None,
+def predict_images(segmenter: FramePredictor, images: Sequence[Path], out: str | Path, *, depth_dir: Path | None = None,
                    calib: Path | None = None, kitti_submission: bool = False, overwrite: bool = False,
                    checkpoint: Path | None = None) -> int:
     """Segment ``images`` into ``out`` (published atomically). Returns the number of images.
