@@ -77,3 +77,20 @@ fusion:
   depth_checkpoint: ""
   experts: frozen
   expert_lr_scale: 0.1
+joint:                       # stage 3 (model.arch: scadc_ssma) only
+  scadc_checkpoint: ""
+  ssma_checkpoint: ""
+  stereo_source: sgbm
+  lidar_source: ipbasic
+  depth_target: dense
+  depth_loss_weight: 0.1
+  scadc:                     # the released SCADC architecture
+    width: 32
+    apc_width: 64
+    stages: 3
+    sparsity_normalised: false
+    confidence: softmax
+    confidence_prior: 0.5
+    residual_heads: false
+    guide_sigma: 0.6
+    confidence_loss: masked

@@ -1,4 +1,5 @@
-"""A tiny hand-written dataset in the layout (image_2, semantic, calib, depth/sgbm, splits) for segmentation tests."""
+"""A tiny hand-written dataset in the layout (image_2, semantic, calib, depth/sgbm, depth/ipbasic, velodyne_raw,
+dense, splits) for segmentation tests."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ def make_tiny_layout(root: Path, n_train: int = 3, n_val: int = 2, seed: int = 0
     """Frames whose label is the road (0) below row 24 and building (2) above, sky (10) in the top rows; the
     image is coloured by class with noise; depth a road plane 1.6 m below the camera and a wall at 20 m."""
     rng = np.random.default_rng(seed)
-    for sub in ("image_2", "semantic", "calib", "splits", "depth/sgbm"):
+    for sub in ("image_2", "semantic", "calib", "splits", "depth/sgbm", "depth/ipbasic", "velodyne_raw", "dense"):
         (root / sub).mkdir(parents=True, exist_ok=True)
     v = np.arange(TINY_H)[:, None]
     label = np.where(v >= 24, 0, np.where(v >= 6, 2, 10)).astype(np.uint8) * np.ones((1, TINY_W), np.uint8)
@@ -38,6 +39,11 @@ def make_tiny_layout(root: Path, n_train: int = 3, n_val: int = 2, seed: int = 0
         d = depth.copy()
         d[rng.random(d.shape) < 0.05] = 0.0  # holes
         write_depth_png(root / "depth" / "sgbm" / f"{frame_id}.png", d)
+        write_depth_png(root / "depth" / "ipbasic" / f"{frame_id}.png", depth)
+        write_depth_png(root / "dense" / f"{frame_id}.png", depth)
+        sparse = np.zeros_like(depth)
+        sparse[26::3, ::2] = depth[26::3, ::2]  # lidar-like rows in the lower part
+        write_depth_png(root / "velodyne_raw" / f"{frame_id}.png", sparse)
         (root / "calib" / f"{frame_id}.json").write_text(json.dumps(
             {"K": TINY_K.tolist(), "baseline": 0.54, "image_size": [TINY_W, TINY_H]}))
     (root / "splits" / "train.txt").write_text("".join(f"{i}\n" for i in ids[:n_train]))

@@ -150,4 +150,36 @@ def test_every_shipped_config_loads():
     for path in SEG_CONFIGS:
         cfg = load_config(SegConfig, path, [])
         assert cfg.train.monitor == "val/miou", path.name
-        assert (cfg.model.modality == "rgb") == (cfg.data.depth_source == ""), path.name
+        if cfg.model.arch != "scadc_ssma":
+            assert (cfg.model.modality == "rgb") == (cfg.data.depth_source == ""), path.name
+
+
+def test_stage3_scadc_feeds_ssma_end_to_end(experts):
+    from scadc import build_scadc
+
+    tmp, paths = experts
+    base = _config(tmp, "scadc_ssma_synth.yaml", "s3")
+    scadc_state = tmp / "scadc_state.pt"
+    torch.save(build_scadc(base.joint.scadc).state_dict(), scadc_state)  # a plain state dict, as converted
+    cfg = _config(tmp, "scadc_ssma_synth.yaml", "s3", f"joint.scadc_checkpoint={scadc_state}")
+    task = SegmentationTask(cfg)
+    sample = task.train_dataset()[0]
+    assert {"rgb", "stereo", "lidar", "sparse", "depth_gt", "label"} <= set(sample)
+    assert sample["stereo"].shape == (1, 32, 64) and "depth" not in sample
+    result = fit(task, cfg, log=lambda _: None)
+    assert result.exit_code == 0
+    scalars = _scalars(tmp / "s3")
+    assert {"train/seg/ce", "train/depth/total", "val/miou"} <= set(scalars)
+    trained = model_from_checkpoint(tmp / "s3" / "checkpoints" / "last.pt")
+    start = torch.load(scadc_state, weights_only=True)
+    moved = [k for k, v in trained.model.scadc.state_dict().items() if not torch.equal(v, start[k])]
+    assert moved  # the segmentation and depth losses reached SCADC's weights
+    batch = {k: v[None] for k, v in trained.dataset(tmp / "data", "val")[0].items()}
+    with torch.no_grad():
+        assert trained(batch).shape == (1, 19, 48, 96)
+    stage2 = tmp / "ssma" / "checkpoints" / "last.pt"  # the HHA SSMA of test_stage2_frozen_experts_stay_unchanged
+    if stage2.is_file():
+        with pytest.raises(DepthsegError, match="trained on hha, this network encodes SCADC's depth as jet"):
+            SegmentationTask(_config(tmp, "scadc_ssma_synth.yaml", "s3b", f"joint.ssma_checkpoint={stage2}"))
+    with pytest.raises(DepthsegError, match="needs jet or depth"):
+        _config(tmp, "scadc_ssma_synth.yaml", "s3c", "depth.name=hha")

@@ -20,16 +20,22 @@ from depthseg.engine.config import ConfigError, config_from_dict
 from depthseg.errors import DepthsegError
 from depthseg.segmentation.config import SegConfig
 from depthseg.segmentation.dataset import SegmentationDataset
+from depthseg.segmentation.joint import SCADCSSMA
 from depthseg.segmentation.transforms import AugmentConfig
+from scadc import build_scadc
 
 
 def build_model(cfg: SegConfig) -> nn.Module:
-    """The untrained model of a config: ``ssma.adapnet_pp`` or ``ssma.ssma``."""
+    """The untrained model of a config: ``ssma.adapnet_pp``, ``ssma.ssma`` or stage 3's
+    :class:`~depthseg.segmentation.joint.SCADCSSMA` (``scadc.build_scadc`` + ``ssma.ssma``)."""
     m = cfg.model
     common = dict(num_classes=m.num_classes, backbone=m.backbone, width=m.width,
                   weights="imagenet" if m.weights == "imagenet" else None, rates=m.rates,
                   aspp_rates=tuple(m.aspp_rates), dropout=m.dropout)
     try:
+        if m.arch == "scadc_ssma":
+            return SCADCSSMA(build_scadc(cfg.joint.scadc), ssma.ssma(depth_channels=cfg.depth.channels, **common),
+                             cfg.depth)
         if m.arch == "ssma":
             return ssma.ssma(depth_channels=cfg.depth.channels, **common)
         return ssma.adapnet_pp(in_channels=3 if m.input == "rgb" else cfg.depth.channels, **common)
@@ -39,10 +45,24 @@ def build_model(cfg: SegConfig) -> nn.Module:
 
 def forward(model: nn.Module, cfg: SegConfig, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """Run a model on a batch with the inputs its config says it reads (``rgb``, ``depth`` or both)."""
+    if cfg.model.arch == "scadc_ssma":
+        return model(batch["rgb"], batch["stereo"], batch["lidar"], batch["sparse"])
     modality = cfg.model.modality
     if modality == "rgbd":
         return model(batch["rgb"], batch["depth"])
     return model(batch["rgb"] if modality == "rgb" else batch["depth"])
+
+
+def dataset_options(cfg: SegConfig) -> dict[str, Any]:
+    """The :class:`SegmentationDataset` arguments a config's model needs (modality, depth source, encoding, and for
+    stage 3 the raw SCADC inputs and depth target)."""
+    if cfg.model.arch == "scadc_ssma":
+        j = cfg.joint
+        return {"modality": "rgb", "depth_source": "", "encoding": cfg.depth,
+                "raw_maps": {"stereo": f"depth/{j.stereo_source}", "lidar": f"depth/{j.lidar_source}",
+                             "sparse": "velodyne_raw", "depth_gt": j.depth_target},
+                "optional_maps": ("depth_gt",)}
+    return {"modality": cfg.model.modality, "depth_source": cfg.data.depth_source, "encoding": cfg.depth}
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, Any], SegConfig]:
@@ -82,13 +102,15 @@ class Segmenter:
 
     @property
     def modality(self) -> str:
-        """``rgb``, ``depth`` or ``rgbd``."""
+        """``rgb``, ``depth`` or ``rgbd`` (stage 3: rgbd, the depth from SCADC inside the model)."""
         return self.config.model.modality
 
     @property
     def depth_source(self) -> str:
-        """The depth source folder it was trained on (empty for RGB models)."""
-        return self.config.data.depth_source if self.modality != "rgb" else ""
+        """The depth source folder it was trained on (empty for RGB models and for stage 3, whose SCADC reads
+        ``joint.stereo_source`` and ``joint.lidar_source``)."""
+        return self.config.data.depth_source if self.config.model.arch != "scadc_ssma" and self.modality != "rgb" \
+            else ""
 
     @property
     def encoding(self) -> DepthEncoding:
@@ -102,10 +124,11 @@ class Segmenter:
     def dataset(self, root: str | Path, split: str = "val", depth_source: str | None = None) -> SegmentationDataset:
         """The frames of ``root``'s ``split`` as this model's inputs: full size, no augmentation (``depth_source``
         replaces the trained one, e.g. to feed SCADC depth to a model trained on it)."""
-        return SegmentationDataset(root, split, modality=self.modality,  # type: ignore[arg-type]
-                                   depth_source=(depth_source or self.depth_source), encoding=self.encoding,
-                                   augment=dataclasses.replace(AugmentConfig(), resize=1.0, val_size=(0, 0)),
-                                   train=False)
+        options = dataset_options(self.config)
+        if depth_source and options["depth_source"]:
+            options["depth_source"] = depth_source
+        return SegmentationDataset(root, split, augment=dataclasses.replace(AugmentConfig(), resize=1.0,
+                                                                            val_size=(0, 0)), train=False, **options)
 
 
 def model_from_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Segmenter:

@@ -12,8 +12,9 @@ from typing import Literal
 from depthseg.encodings import DepthEncoding
 from depthseg.engine.config import ConfigError, TrainConfig
 from depthseg.segmentation.transforms import AugmentConfig
+from scadc import SCADCConfig
 
-ARCHS = ("adapnet_pp", "ssma")
+ARCHS = ("adapnet_pp", "ssma", "scadc_ssma")
 BACKBONES = ("resnet50", "resnet34", "resnet18")
 
 
@@ -22,7 +23,8 @@ class ModelConfig:
     """The ``model:`` section.
 
     Attributes:
-        arch: ``adapnet_pp`` (one modality) or ``ssma`` (RGB + depth).
+        arch: ``adapnet_pp`` (one modality), ``ssma`` (RGB + depth) or ``scadc_ssma`` (stage 3: SCADC's depth
+            into SSMA, end to end; see the ``joint`` section).
         input: what an ``adapnet_pp`` reads: ``rgb`` or ``depth`` (the encoded depth of ``data.depth_source``).
         backbone: ``resnet50`` (the paper's), ``resnet34`` or ``resnet18`` (light CPU presets).
         width: channel multiplier of every layer (1.0 = the paper's).
@@ -36,7 +38,7 @@ class ModelConfig:
             Cityscapes pretraining fine-tuned on KITTI (empty = none; only on a fresh start, not on resume).
     """
 
-    arch: Literal["adapnet_pp", "ssma"] = "adapnet_pp"
+    arch: Literal["adapnet_pp", "ssma", "scadc_ssma"] = "adapnet_pp"
     input: Literal["rgb", "depth"] = "rgb"
     backbone: Literal["resnet50", "resnet34", "resnet18"] = "resnet50"
     width: float = 1.0
@@ -50,7 +52,7 @@ class ModelConfig:
     @property
     def modality(self) -> str:
         """``rgb``, ``depth`` or ``rgbd``: what the model reads."""
-        return "rgbd" if self.arch == "ssma" else self.input
+        return "rgbd" if self.arch in ("ssma", "scadc_ssma") else self.input
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +103,29 @@ class FusionConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class JointConfig:
+    """The ``joint:`` section (stage 3, ``model.arch: scadc_ssma``).
+
+    Attributes:
+        scadc_checkpoint: SCADC weights (a ``train-depth`` checkpoint or a plain SCADC state dict) to start from.
+        ssma_checkpoint: a stage-2 ``train-seg`` SSMA checkpoint (trained on the same differentiable encoding).
+        stereo_source, lidar_source: depth source folders of SCADC's stereo and lidar-completion inputs.
+        depth_target: ground truth of the depth loss: ``groundtruth`` (KITTI) or ``dense`` (synthetic world);
+            frames without it add no depth loss.
+        depth_loss_weight: weight of SCADC's loss beside the segmentation loss.
+        scadc: the SCADC architecture (the released one by default).
+    """
+
+    scadc_checkpoint: str = ""
+    ssma_checkpoint: str = ""
+    stereo_source: str = "sgbm"
+    lidar_source: str = "ipbasic"
+    depth_target: Literal["groundtruth", "dense"] = "groundtruth"
+    depth_loss_weight: float = 0.1
+    scadc: SCADCConfig = dataclasses.field(default_factory=SCADCConfig)
+
+
+@dataclasses.dataclass(frozen=True)
 class SegConfig:
     """A complete segmentation training config."""
 
@@ -111,10 +136,17 @@ class SegConfig:
     augment: AugmentConfig = dataclasses.field(default_factory=AugmentConfig)
     loss: LossConfig = dataclasses.field(default_factory=LossConfig)
     fusion: FusionConfig = dataclasses.field(default_factory=FusionConfig)
+    joint: JointConfig = dataclasses.field(default_factory=JointConfig)
 
     def __post_init__(self) -> None:
         m = self.model
-        if m.modality != "rgb" and not self.data.depth_source:
+        if m.arch == "scadc_ssma":
+            if not self.depth.differentiable:
+                raise ConfigError(f"depth.name: stage 3 (scadc_ssma) encodes SCADC's depth inside the network and "
+                                  f"needs jet or depth, not {self.depth.name}")
+            if self.joint.depth_loss_weight < 0:
+                raise ConfigError("joint.depth_loss_weight: must be >= 0")
+        elif m.modality != "rgb" and not self.data.depth_source:
             raise ConfigError(f"data.depth_source: model {m.arch} ({m.modality}) needs a depth source, e.g. sgbm")
         if self.loss.class_weights and len(self.loss.class_weights) != m.num_classes:
             raise ConfigError(f"loss.class_weights: expected {m.num_classes} values or none, "

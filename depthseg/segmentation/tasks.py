@@ -1,10 +1,14 @@
-"""The training tasks of the segmenter on the engine (``depthseg.engine``): stage 1 and stage 2.
+"""The training tasks of the segmenter on the engine (``depthseg.engine``): stages 1, 2 and 3.
 
 * Stage 1: AdapNet++ on RGB, or on the encoded depth of a depth source (``model.arch: adapnet_pp``).
 * Stage 2: SSMA (``model.arch: ssma``), its encoders initialised from the two stage-1 experts through the engine's
   ``init_sources`` (key maps ``encoder.`` -> ``rgb_encoder.`` / ``depth_encoder.``), the fusion and decoder new;
   the experts frozen (weights and BatchNorm statistics) or fine-tuned with ``fusion.expert_lr_scale`` times the
   learning rate (parameter groups ``experts`` and ``fusion_decoder``).
+
+* Stage 3: SCADC feeding SSMA (``model.arch: scadc_ssma``, :mod:`depthseg.segmentation.joint`), initialised from a
+  trained SCADC (key map ``"" -> "scadc."``) and a stage-2 SSMA (``"" -> "ssma."``), trained end to end on the
+  segmentation loss plus ``joint.depth_loss_weight`` times SCADC's own loss against ``joint.depth_target``.
 
 Validation (every ``train.val_every`` steps): ``val/miou`` and ``val/pixel_accuracy`` on ``data.val_split``.
 """
@@ -20,11 +24,12 @@ from torch import nn
 from torch.utils.data import Dataset
 
 from depthseg.errors import DepthsegError
-from depthseg.segmentation.build import build_model, forward, read_checkpoint
+from depthseg.segmentation.build import build_model, dataset_options, forward, read_checkpoint
 from depthseg.segmentation.config import SegConfig
 from depthseg.segmentation.dataset import SegmentationDataset
 from depthseg.segmentation.losses import SegmentationLoss
 from depthseg.segmentation.val_metrics import ConfusionMetric
+from scadc.losses import guide_confidence, scadc_loss
 
 #: stage-2 key maps: a stage-1 AdapNet++'s encoder into SSMA's two encoders
 RGB_KEY_MAP = {"encoder.": "rgb_encoder."}
@@ -61,6 +66,22 @@ def check_same_model(path: str, cfg: SegConfig) -> None:
         raise DepthsegError(f"{path}: cannot initialise this model (model.init_checkpoint): {'; '.join(diff)}")
 
 
+def check_stage2(path: str, cfg: SegConfig) -> None:
+    """Refuse a ``joint.ssma_checkpoint`` that is not a stage-2 SSMA of this backbone and depth encoding."""
+    _, other = read_checkpoint(path)
+    problems = []
+    if other.model.arch != "ssma":
+        problems.append(f"it is a {other.model.arch}, not an ssma")
+    for key in ("backbone", "width", "rates", "aspp_rates", "num_classes"):
+        if getattr(other.model, key) != getattr(cfg.model, key):
+            problems.append(f"model.{key} {getattr(other.model, key)!r} != {getattr(cfg.model, key)!r}")
+    if other.depth.name != cfg.depth.name:
+        problems.append(f"it was trained on {other.depth.name}, this network encodes SCADC's depth as "
+                        f"{cfg.depth.name}")
+    if problems:
+        raise DepthsegError(f"{path}: cannot initialise stage 3's SSMA (joint.ssma_checkpoint): {'; '.join(problems)}")
+
+
 class SegmentationTask:
     """Stage 1 (AdapNet++) or stage 2 (SSMA) training of a :class:`SegConfig`."""
 
@@ -69,6 +90,8 @@ class SegmentationTask:
         self._loss = SegmentationLoss(cfg.loss.aux_weights, cfg.loss.class_weights)
         if cfg.model.init_checkpoint:
             check_same_model(cfg.model.init_checkpoint, cfg)
+        if cfg.model.arch == "scadc_ssma" and cfg.joint.ssma_checkpoint:
+            check_stage2(cfg.joint.ssma_checkpoint, cfg)
         if cfg.model.arch == "ssma":
             for path, modality in ((cfg.fusion.rgb_checkpoint, "rgb"), (cfg.fusion.depth_checkpoint, "depth")):
                 if path:
@@ -76,8 +99,7 @@ class SegmentationTask:
 
     def _dataset(self, split: str, train: bool) -> SegmentationDataset:
         c = self.cfg
-        return SegmentationDataset(c.data.root, split, modality=c.model.modality,  # type: ignore[arg-type]
-                                   depth_source=c.data.depth_source, encoding=c.depth, augment=c.augment, train=train)
+        return SegmentationDataset(c.data.root, split, augment=c.augment, train=train, **dataset_options(c))
 
     def build_model(self) -> nn.Module:
         model = build_model(self.cfg)
@@ -95,6 +117,13 @@ class SegmentationTask:
         sources = []
         if self.cfg.model.init_checkpoint:  # every weight, e.g. from a Cityscapes pretraining
             sources.append(InitSource(self.cfg.model.init_checkpoint, {"": ""}))
+        if self.cfg.model.arch == "scadc_ssma":
+            j = self.cfg.joint
+            if j.scadc_checkpoint:
+                sources.append(InitSource(j.scadc_checkpoint, {"": "scadc."}))
+            if j.ssma_checkpoint:
+                sources.append(InitSource(j.ssma_checkpoint, {"": "ssma."}))
+            return sources
         if self.cfg.model.arch != "ssma":
             return sources
         if f.rgb_checkpoint:
@@ -106,6 +135,7 @@ class SegmentationTask:
     def param_groups(self, model: nn.Module) -> list[dict[str, Any]]:
         if self.cfg.model.arch != "ssma":
             return [{"params": [p for p in model.parameters() if p.requires_grad], "name": "all"}]
+        # stage 3 trains everything at one rate (scadc and ssma as one network)
         model = getattr(model, "module", model)  # unwrapped (DistributedDataParallel)
         # frozen experts stay in eval mode through train() by themselves (ssma.SSMA.freeze_experts)
         experts = [p for enc in (model.rgb_encoder, model.depth_encoder) for p in enc.parameters()]
@@ -117,7 +147,17 @@ class SegmentationTask:
         return groups
 
     def training_step(self, model: nn.Module, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        return self._loss(forward(model, self.cfg, batch), batch["label"])  # type: ignore[arg-type]
+        out = forward(model, self.cfg, batch)  # type: ignore[arg-type]
+        terms = self._loss(out, batch["label"])
+        if self.cfg.model.arch == "scadc_ssma":
+            s = self.cfg.joint.scadc
+            guide = guide_confidence(batch["sparse"], s.guide_sigma)
+            depth = scadc_loss(out["scadc"], batch["depth_gt"], guide, pixels=s.confidence_loss)
+            seg_total = terms["total"]
+            terms = {**{f"seg/{k}": v for k, v in terms.items() if k != "total"}, "seg/total": seg_total.detach(),
+                     **{f"depth/{k}": v.detach() for k, v in depth.items()}}
+            terms["total"] = seg_total + self.cfg.joint.depth_loss_weight * depth["total"]
+        return terms
 
     def val_dataset(self) -> Dataset | None:
         return self._dataset(self.cfg.data.val_split, train=False) if self.cfg.data.val_split else None

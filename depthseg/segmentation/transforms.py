@@ -27,6 +27,9 @@ import numpy as np
 
 IGNORE = 255
 _KP_OFFSET = 100.0
+#: the float maps a sample may carry, all moved with nearest resampling (``depth``: the map to encode; the others:
+#: stage 3's raw SCADC inputs and depth target, metres, 0 = unknown)
+MAP_KEYS = ("depth", "stereo", "lidar", "sparse", "depth_gt")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,30 +87,38 @@ class JointTransform:
             ops.append(A.ColorJitter(brightness=0.25, contrast=0.25, saturation=0.25, hue=0.02, p=0.8))
         self.identity = not ops
         self.pipeline = None if self.identity else A.Compose(
-            ops, additional_targets={"depth": "mask"}, mask_interpolation=cv2.INTER_NEAREST,
+            ops, additional_targets=dict.fromkeys(MAP_KEYS, "mask"), mask_interpolation=cv2.INTER_NEAREST,
             keypoint_params=A.KeypointParams(format="xy", remove_invisible=False), seed=0)
 
     def __call__(self, image: np.ndarray | None, label: np.ndarray, depth: np.ndarray | None = None,
-                 K: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                 K: np.ndarray | None = None, maps: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """Transform one sample.
 
         Args:
             image: ``[H, W, 3] uint8`` or None (a depth-only model). label: ``[H, W] uint8`` train ids, 255 ignore.
             depth: ``[H, W] float32`` metres (hole-filled), or None. K: ``[3, 3]`` intrinsics, or None.
+            maps: more ``[H, W] float32`` maps by name (:data:`MAP_KEYS`), moved like ``depth``.
 
         Returns:
-            the same keys (``image``, ``label``, ``depth``, ``K``) transformed; absent inputs stay absent.
+            the same keys (``image``, ``label``, ``depth``, ``K`` and the ``maps`` names) transformed; absent
+            inputs stay absent.
         """
+        maps = dict(maps or {})
+        if depth is not None:
+            maps["depth"] = depth
+        unknown = set(maps) - set(MAP_KEYS)
+        if unknown:
+            raise ValueError(f"unknown map names {sorted(unknown)}; valid: {', '.join(MAP_KEYS)}")
         if self.pipeline is None:  # validation at the stored size
-            out = {"label": label, "image": image, "depth": depth, "K": None if K is None else np.array(K, float)}
+            out = {"label": label, "image": image, "K": None if K is None else np.array(K, float), **maps}
             return {k: v for k, v in out.items() if v is not None}
         self.pipeline.set_random_seed(int(np.random.randint(0, 2**31 - 1)))
         # pads write 0 into every mask: shift the label by one so that a pad becomes 255 (ignore) again
         shifted = (label.astype(np.uint16) + 1).astype(np.uint8)
         data: dict[str, Any] = {"mask": shifted}
         data["image"] = image if image is not None else np.zeros((*label.shape, 3), np.uint8)
-        if depth is not None:
-            data["depth"] = np.asarray(depth, np.float32)
+        for name, m in maps.items():
+            data[name] = np.asarray(m, np.float32)
         if K is not None:
             data["keypoints"] = np.array([[K[0, 2], K[1, 2]], [K[0, 2] + _KP_OFFSET, K[1, 2] + _KP_OFFSET]])
         else:
@@ -116,8 +127,8 @@ class JointTransform:
         result: dict[str, np.ndarray] = {"label": (out["mask"].astype(np.int16) - 1).astype(np.uint8)}
         if image is not None:
             result["image"] = out["image"]
-        if depth is not None:
-            result["depth"] = out["depth"]
+        for name in maps:
+            result[name] = out[name]
         if K is not None:
             kp = np.asarray(out["keypoints"], np.float64)
             K2 = np.array(K, np.float64, copy=True)
