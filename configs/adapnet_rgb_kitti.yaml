@@ -56,7 +56,7 @@ depth:
   name: hha
   fill: ipbasic
   jet_mode: inverse
-  jet_near: 2.0
+  jet_near: 4.0
   jet_far: 80.0
   hha_ground: camera
   hha_camera_height: 1.65    # KITTI's colour cameras above the road

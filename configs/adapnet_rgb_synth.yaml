@@ -56,7 +56,7 @@ depth:                       # read only by depth and RGB-D models
   name: hha
   fill: ipbasic
   jet_mode: inverse
-  jet_near: 2.0
+  jet_near: 4.0
   jet_far: 80.0
   hha_ground: camera
   hha_camera_height: 1.66    # the synthetic rig's cameras

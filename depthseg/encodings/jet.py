@@ -23,8 +23,9 @@ from typing import Literal
 
 import numpy as np
 
-#: driving-scene defaults, metres: KITTI's nearest road pixel is ~5 m away, its lidar reaches ~80-120 m.
-JET_NEAR_M = 2.0
+#: driving-scene defaults, metres: KITTI's nearest road pixels are 5-6 m away (inverse mode: 10 m maps to 0.37, 40 m to
+#: 0.05), its lidar reaches 80-120 m.
+JET_NEAR_M = 4.0
 JET_FAR_M = 80.0
 JET_MODES = ("inverse", "depth")
 
