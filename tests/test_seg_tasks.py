@@ -12,7 +12,7 @@ import torch
 from depthseg.engine.config import load_config
 from depthseg.engine.trainer import fit
 from depthseg.errors import DepthsegError
-from depthseg.segmentation.build import model_from_checkpoint
+from depthseg.segmentation.build import build_from_config, model_from_checkpoint
 from depthseg.segmentation.config import SegConfig
 from depthseg.segmentation.tasks import SegmentationTask
 from tests.seg_fixtures import make_tiny_layout
@@ -64,6 +64,9 @@ def test_stage1_runs_validate_and_rebuild(experts):
     with torch.no_grad():
         logits = seg({k: v[None] for k, v in sample.items()})
     assert logits.shape == (1, 19, 48, 96) and torch.isfinite(logits).all()
+    ckpt = torch.load(paths["depth"], weights_only=True)  # the export's builder hook rebuilds the same network
+    model = build_from_config(ckpt["config"])
+    model.load_state_dict(ckpt["model"], strict=True)
 
 
 def _encoders(model):

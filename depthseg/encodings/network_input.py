@@ -21,9 +21,9 @@ from depthseg.io.depth_png import read_depth_png
 Warp = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
-def frame_intrinsics(layout: DatasetLayout, frame_id: str) -> np.ndarray:
-    """``[3, 3] float64`` K of a frame's left camera from ``calib/<id>.json``."""
-    calib = layout.read_calib(frame_id)
+def frame_intrinsics(layout: DatasetLayout, frame_id: str, calib: dict | None = None) -> np.ndarray:
+    """``[3, 3] float64`` K of a frame's left camera from ``calib/<id>.json`` (or its already read ``calib``)."""
+    calib = layout.read_calib(frame_id) if calib is None else calib
     try:
         K = np.asarray(calib["K"], dtype=np.float64).reshape(3, 3)
     except (KeyError, TypeError, ValueError) as e:
@@ -76,8 +76,9 @@ def depth_input(layout: DatasetLayout | str | Path, frame_id: str, source: str,
     if isinstance(encoding, str):
         encoding = DepthEncoding(name=encoding)  # type: ignore[arg-type]
     depth = read_source_depth(layout, source, frame_id)
-    K = frame_intrinsics(layout, frame_id)
-    size = layout.read_calib(frame_id).get("image_size")
+    calib = layout.read_calib(frame_id)
+    K = frame_intrinsics(layout, frame_id, calib)
+    size = calib.get("image_size")
     if size is not None and tuple(size) != (depth.shape[1], depth.shape[0]):
         raise DepthsegError(f"{layout.depth(source, frame_id)}: size {depth.shape[1]}x{depth.shape[0]} differs "
                             f"from the calibration's image_size {size[0]}x{size[1]}")

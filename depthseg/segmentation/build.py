@@ -8,6 +8,7 @@ loads its weights strictly.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -129,6 +130,20 @@ class Segmenter:
             options["depth_source"] = depth_source
         return SegmentationDataset(root, split, augment=dataclasses.replace(AugmentConfig(), resize=1.0,
                                                                             val_size=(0, 0)), train=False, **options)
+
+
+def build_from_config(config: Mapping[str, Any]) -> nn.Module:
+    """The untrained model of a checkpoint's ``config`` dict (ImageNet weights not fetched: the checkpoint holds
+    the weights): the ``build(config)`` hook of ``depthseg.export``'s spec functions.
+
+    Raises:
+        DepthsegError: a config that is not a segmentation config (naming the key).
+    """
+    try:
+        cfg = config_from_dict(SegConfig, config)
+    except ConfigError as e:
+        raise DepthsegError(f"not a segmentation config ({e})") from None
+    return build_model(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, weights="none")))
 
 
 def model_from_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Segmenter:
