@@ -12,7 +12,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from depthseg.cli import demo, depth, evaluate_depth, match_raw, synth, train_toy
+from depthseg.cli import demo, depth, evaluate_depth, export, match_raw, synth, train_toy
 from depthseg.errors import DepthsegError
 
 COMMANDS = {
@@ -22,6 +22,7 @@ COMMANDS = {
     "evaluate-depth": evaluate_depth,
     "train-toy": train_toy,
     "demo": demo,
+    "export": export,
 }
 
 

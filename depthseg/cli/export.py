@@ -1,0 +1,50 @@
+"""Export a trained model to ONNX (dynamic batch, height and width), checked against PyTorch with onnxruntime.
+
+The checkpoint is a training checkpoint (``model`` state dict and ``config``); the model is rebuilt from its
+config, its weights loaded strictly. With onnxruntime installed the ONNX model is run beside PyTorch at the
+export size and at an odd size, and the file is written only if they agree; without it the file is written and
+the command says it was not checked. ONNX packages: ``pip install 'depthseg[onnx]'``.
+
+examples:
+  depthseg export ssma --checkpoint runs/ssma/checkpoints/best.pt --out ssma.onnx
+  depthseg export adapnet --checkpoint runs/rgb/checkpoints/last.pt --out rgb.onnx --size 384x768
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+from depthseg.errors import DepthsegError
+from depthseg.export import DEFAULT_SIZE, EXPORTS
+
+HELP = "export a trained model (ssma, adapnet, ...) to ONNX, checked with onnxruntime"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", choices=list(EXPORTS), help="which model the checkpoint holds")
+    p.add_argument("--checkpoint", required=True, help="training checkpoint (.pt)")
+    p.add_argument("--out", required=True, help="ONNX file to write")
+    p.add_argument("--size", default=f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}", metavar="HxW",
+                   help="height x width of the example input traced and checked (the graph stays dynamic); "
+                        "default %(default)s")
+    p.add_argument("--no-check", action="store_true", help="skip the onnxruntime comparison")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+
+
+def run(args: argparse.Namespace) -> int:
+    from depthseg.export import export_onnx  # imports torch only here
+
+    m = re.fullmatch(r"(\d+)x(\d+)", args.size)
+    if not m:
+        raise DepthsegError(f"--size {args.size!r}: expected HxW, e.g. 384x768")
+    result = export_onnx(args.model, args.checkpoint, args.out, size=(int(m[1]), int(m[2])),
+                         check=not args.no_check, overwrite=args.overwrite)
+    print(f"wrote {result.path} ({result.spec.description}; inputs "
+          f"{', '.join(f'{n} [B,{c},H,W]' for n, c in zip(result.spec.input_names, result.spec.input_channels))})")
+    if result.checked:
+        shapes = " and ".join("x".join(map(str, s)) for s in result.check_shapes)
+        print(f"onnxruntime matches PyTorch: max |diff| {result.max_abs_diff:.2e} at inputs {shapes}")
+    else:
+        print(result.note)
+    return 0
