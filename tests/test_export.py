@@ -13,6 +13,7 @@ import ssma
 from depthseg import export
 from depthseg.cli import main
 from depthseg.errors import DepthsegError
+from tests.ssma_helpers import randomise_batchnorm
 
 HAVE_ONNX = all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript"))
 HAVE_ORT = importlib.util.find_spec("onnxruntime") is not None
@@ -23,6 +24,7 @@ def _checkpoint(path: Path, kind: str, model_args: dict, model: torch.nn.Module 
     torch.manual_seed(0)
     if model is None:
         model = (ssma.ssma if kind == "ssma" else ssma.adapnet_pp)(**model_args)
+    randomise_batchnorm(model)
     torch.save({"version": 1, "step": 3, "model": model.state_dict(), "config": {"model": model_args}}, path)
     return path
 
@@ -51,7 +53,7 @@ def test_export_ssma_with_dynamic_sizes(tmp_path: Path, capsys: pytest.CaptureFi
     model.load_state_dict(torch.load(ckpt, weights_only=True)["model"])
     with torch.no_grad():
         expected = model(rgb, depth)["out"]
-    assert got.shape == (3, 3, 21, 70)
+    assert got.shape == (3, 3, 21, 70) and expected.abs().max() > 0.1
     torch.testing.assert_close(torch.from_numpy(got), expected, rtol=1e-4, atol=1e-5)
 
     # an existing output is not replaced without --overwrite

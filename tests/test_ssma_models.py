@@ -13,6 +13,7 @@ from torch import nn
 import ssma
 from ssma import backbone
 from ssma.backbone import MultiscaleConv2d, adapt_first_conv, build_body
+from tests.ssma_helpers import randomise_batchnorm
 
 
 @pytest.fixture(autouse=True)
@@ -21,18 +22,6 @@ def _one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
-
-
-def _randomise_bn(model: nn.Module, seed: int = 0) -> None:
-    """Non-trivial BatchNorm statistics and affines, so that eval outputs exercise them."""
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for m in model.modules():
-            if isinstance(m, nn.BatchNorm2d):
-                m.running_mean.copy_(torch.randn(m.num_features, generator=g) * 0.1)
-                m.running_var.copy_(torch.rand(m.num_features, generator=g) + 0.5)
-                m.weight.copy_(torch.rand(m.num_features, generator=g) + 0.5)
-                m.bias.copy_(torch.randn(m.num_features, generator=g) * 0.1)
 
 
 def test_parameter_counts_match_the_release_within_3_percent() -> None:
@@ -77,7 +66,7 @@ def test_ssma_forward_backward_with_one_channel_depth() -> None:
 def test_odd_input_sizes_are_padded_and_cropped_back() -> None:
     torch.manual_seed(0)
     model = ssma.adapnet_pp(num_classes=3, backbone="resnet18", width=0.25).eval()
-    _randomise_bn(model)
+    randomise_batchnorm(model)
     x = torch.randn(1, 3, 37, 53)
     with torch.no_grad():
         out = model(x)["out"]
@@ -95,7 +84,7 @@ def test_optimize_for_inference_keeps_the_outputs(kind: str) -> None:
     else:
         model = ssma.ssma(num_classes=3, backbone="resnet18", width=0.25, depth_channels=2)
         inputs = (torch.randn(1, 3, 48, 80), torch.randn(1, 2, 48, 80))
-    _randomise_bn(model)
+    randomise_batchnorm(model)
     model.eval()
     with torch.no_grad():
         expected = model(*inputs)["out"]
@@ -110,7 +99,7 @@ def test_optimize_for_inference_keeps_the_outputs(kind: str) -> None:
 def _expert(seed: int, in_channels: int = 3) -> ssma.AdapNetPP:
     torch.manual_seed(seed)
     model = ssma.adapnet_pp(num_classes=4, backbone="resnet18", width=0.25, in_channels=in_channels)
-    _randomise_bn(model, seed)
+    randomise_batchnorm(model, seed)
     return model
 
 
