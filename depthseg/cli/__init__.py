@@ -12,7 +12,17 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from depthseg.cli import demo, depth, evaluate_depth, import_cityscapes, match_raw, synth, train_seg, train_toy
+from depthseg.cli import (
+    demo,
+    depth,
+    evaluate_depth,
+    export,
+    import_cityscapes,
+    match_raw,
+    synth,
+    train_seg,
+    train_toy,
+)
 from depthseg.errors import DepthsegError
 
 COMMANDS = {
@@ -24,6 +34,7 @@ COMMANDS = {
     "train-seg": train_seg,
     "import-cityscapes": import_cityscapes,
     "demo": demo,
+    "export": export,
 }
 
 
