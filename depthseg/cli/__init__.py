@@ -18,6 +18,7 @@ from depthseg.cli import (
     depth,
     evaluate_depth,
     evaluate_seg,
+    export,
     import_cityscapes,
     match_raw,
     predict,
@@ -39,6 +40,7 @@ COMMANDS = {
     "predict": predict,
     "compare": compare,
     "demo": demo,
+    "export": export,
 }
 
 
