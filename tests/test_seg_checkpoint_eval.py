@@ -33,7 +33,8 @@ def test_evaluate_and_predict_from_a_checkpoint(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["depth"] == "sgbm" and m["encoding"] == "depth" and m["checkpoint"] == str(ckpt.resolve())
     assert m["model"]["step"] == 7 and m["model"]["modality"] == "rgbd" and m["model"]["resize"] == 0.5
-    assert m["frames"] == ["000001_10", "000002_10"] and m["regions"] is None  # the tiny layout has no lidar
+    assert m["frames"] == ["000001_10", "000002_10"]
+    assert (m["regions"] is not None) == (data / "velodyne_raw").is_dir()  # regions only with lidar
     pred = read_png_unchanged(out / "pred" / "000001_10.png")
     assert pred.shape == (TINY_H, TINY_W)  # scored at the label's size although the network saw half of it
 
