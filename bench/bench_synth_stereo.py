@@ -5,8 +5,9 @@ usage: python bench/bench_synth_stereo.py [--seeds 20] [--per-seed 3] [--master 
 
 For each pair: D1-all (error over 3 px and 5 %) of SGBM with block sizes 3 and 5 in modes SGBM_3WAY and HH
 (P1 = 8 bs^2, P2 = 32 bs^2, uniqueness 10, speckle 100/32, disp12MaxDiff 1, grey images) and of SGBM_3WAY
-with OpenCV's defaults otherwise (P1 = 24 bs^2, P2 = 96 bs^2), scored three ways:
-  filled: invalid pixels filled row-wise with the nearer background value (KITTI devkit), all pixels;
+with OpenCV's defaults otherwise (P1 = 24 bs^2, P2 = 96 bs^2), of the shipped ``sgbm`` source (preFilterCap 63,
+the KITTI OCV-SGBM entry's) and of the same with OpenCV's preFilterCap (15), scored three ways:
+  filled: invalid pixels filled as the KITTI stereo devkit does (row gaps take the farther neighbour), all pixels;
   invalid_bad: invalid pixels count as errors (the first ``--disparities`` columns can never match);
   valid_only: only the pixels SGBM gives a disparity.
 Prints every pair, then the median / 90th percentile / maximum of each (in %).
@@ -24,14 +25,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from depthseg.cli.synth import parse_size  # noqa: E402
-from depthseg.depth.stereo import SGBMParams, fill_background  # noqa: E402
+from depthseg.depth.devkit import fill_disparity  # noqa: E402
+from depthseg.depth.stereo import SGBMParams  # noqa: E402
 from depthseg.geometry.disparity import depth_to_disparity  # noqa: E402
 from depthseg.synth.world import FRAME_PERIOD, SynthOptions, World  # noqa: E402
 
 
 def interpolate_invalid(d: np.ndarray) -> np.ndarray:
-    """KITTI devkit background interpolation of OpenCV's invalid (negative) disparities."""
-    return fill_background(np.where(d > 0, d, 0).astype(np.float32))
+    """KITTI stereo devkit background interpolation of OpenCV's invalid (negative) disparities."""
+    return fill_disparity(np.where(d > 0, d, 0).astype(np.float32))
 
 
 def _bad(d: np.ndarray, gt: np.ndarray) -> np.ndarray:
@@ -49,6 +51,7 @@ def matchers(disparities: int) -> dict[str, cv2.StereoSGBM]:
     out["bs3_defaults"] = cv2.StereoSGBM_create(minDisparity=0, numDisparities=disparities, blockSize=3,
                                                 P1=24 * 9, P2=96 * 9, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     out["depthseg_sgbm"] = SGBMParams(num_disparities=disparities).matcher()  # the shipped `sgbm` source
+    out["sgbm_cap15"] = SGBMParams(num_disparities=disparities, pre_filter_cap=0).matcher()  # OpenCV's preFilterCap
     return out
 
 

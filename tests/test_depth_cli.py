@@ -9,7 +9,6 @@ import pytest
 import depthseg
 from depthseg.cli import main
 from depthseg.data.layout import DatasetLayout
-from depthseg.depth.evaluate import fill_holes
 from depthseg.depth.generate import dataset_frames, write_depth_maps
 from depthseg.depth.source import DepthSource
 from depthseg.errors import DepthsegError
@@ -90,13 +89,15 @@ def test_depth_and_evaluate_end_to_end(tmp_path, capsys):
             "--split", "all", "--out", str(out)]
     assert main(args) == 0
     text = capsys.readouterr().out
-    assert "[kitti]" in text and "[scadc]" in text and "oracle" in text
+    assert "[kitti]" in text and "[over_estimated]" in text and "[scadc]" in text and "oracle" in text
+    assert "nearer neighbour's depth" in text and "smaller disparity" in text  # which devkit rule
     result = json.loads((out / "metrics.json").read_text())
     oracle = result["sources"]["oracle"]["mean"]
-    assert oracle["kitti"]["all"]["rmse_mm"] == 0.0 and oracle["kitti"]["all"]["d1_all"] == 0.0
-    assert oracle["kitti"]["upper"]["n_valid"] == 0  # the lidar ground truth stops at the top lidar row
+    assert oracle["kitti"]["all"]["rmse_mm"] == 0.0 and oracle["kitti"]["all"]["d1_pooled"] == 0.0
+    assert oracle["kitti"]["upper"]["n_valid_px"] == 0  # the lidar ground truth stops at the top lidar row
     sg = result["sources"][name]["mean"]["kitti"]["lower"]
     assert 0 < sg["rmse_mm"] < 2000 and sg["completeness"] == 1.0
+    assert sg["n_frames"] == 2 and sg["n_valid_px"] == 2 * (H // 2) * W  # counts in every row
     assert set(result["sources"][name]["per_frame"]) == {"a", "b"}
     assert sorted(p.name for p in (out / "figures").iterdir()) == ["a.png", "b.png"]
     assert cv2.imread(str(out / "figures" / "a.png")).shape[0] > 100
@@ -117,9 +118,13 @@ def test_depth_and_evaluate_end_to_end(tmp_path, capsys):
     capsys.readouterr()
     dense = json.loads((layout.root / "eval/depth/val-dense/metrics.json").read_text())
     up_oracle = dense["sources"]["oracle"]["mean"]["scadc"]["upper"]
-    assert up_oracle["completeness"] == 0.0 and up_oracle["rmse_m"] is None
+    assert up_oracle["completeness"] == 0.0 and up_oracle["n_frames"] == 1
+    assert up_oracle["rmse_m"] > 1.0  # scored on the devkit's fill (the top lidar row extended upwards)
     up_sgbm = dense["sources"][name]["mean"]["scadc"]["upper"]
     assert up_sgbm["completeness"] == 1.0 and up_sgbm["completeness_delta1"] > 0.5
+    # over estimated pixels only, the oracle has nothing up there: the frame is left out for both sources
+    est = {s: dense["sources"][s]["mean"]["over_estimated"]["upper"] for s in ("oracle", name)}
+    assert est["oracle"]["n_frames"] == est[name]["n_frames"] == 0 and est[name]["rmse_mm"] is None
 
 
 def test_errors_are_one_line(tmp_path, capsys):
@@ -319,14 +324,7 @@ def test_dataset_frames_of_all_skips_missing_and_empty_splits(tmp_path):
         dataset_frames(layout, "all")
 
 
-def test_fill_holes_takes_the_farther_neighbour_like_the_devkit():
-    depth = np.array([[10.0, 0.0, 0.0, 20.0], [0.0, 5.0, 0.0, 0.0]], np.float32)
-    np.testing.assert_allclose(fill_holes(depth, F, B), [[10, 20, 20, 20], [5, 5, 5, 5]], rtol=1e-5)
-    assert fill_holes(depth, F, B)[0, 1] == pytest.approx(20.0, rel=1e-5)
-    assert depth[0, 1] == 0.0  # the input is not modified
-
-
-def test_evaluate_holes_fill_scores_every_gt_pixel(tmp_path, capsys):
+def test_the_kitti_table_scores_every_gt_pixel_after_the_depth_devkit_fill(tmp_path, capsys):
     layout, gt = _dataset(tmp_path)
     holey = tmp_path / "holey"
     for fid in ("a", "b"):
@@ -336,26 +334,93 @@ def test_evaluate_holes_fill_scores_every_gt_pixel(tmp_path, capsys):
         m[H - 1, W // 2] = 1.0  # last row: one wrong estimate, which the fill spreads over the row
         write_depth_png(holey / f"{fid}.png", m)
     assert _depth(layout, "--source", f"external:{holey}", "--name", "holey") == 0
-    base = ["evaluate-depth", "--data", str(layout.root), "--source", "holey", "--figures", "1"]
-    assert main(base) == 0
+    assert main(["evaluate-depth", "--data", str(layout.root), "--source", "holey", "--figures", "1"]) == 0
     text = capsys.readouterr().out
-    assert "errors over pixels with an estimate; completeness = share of gt pixels with an estimate" in text
-    skip = json.loads((layout.root / "eval/depth/val-groundtruth/metrics.json").read_text())
-    assert skip["holes"] == "skip"
-    lower = skip["sources"]["holey"]["mean"]["kitti"]["lower"]
+    assert "[over_estimated] over estimated pixels only" in text and "read it with completeness" in text
+    result = json.loads((layout.root / "eval/depth/val-groundtruth/metrics.json").read_text())
+    kitti = result["sources"]["holey"]["mean"]["kitti"]["lower"]
+    est = result["sources"]["holey"]["mean"]["over_estimated"]["lower"]
     n_gt = (H // 2) * W
-    assert lower["completeness"] == pytest.approx(((H // 2 - 1) * W // 2 + 1) / n_gt)
-    assert main(base + ["--holes", "fill"]) == 0
-    text = capsys.readouterr().out
-    assert "holes filled KITTI-devkit style (background interpolation) before scoring" in text
-    fill = json.loads((layout.root / "eval/depth/val-groundtruth-fill/metrics.json").read_text())
-    assert fill["holes"] == "fill"
-    lower_f = fill["sources"]["holey"]["mean"]["kitti"]["lower"]
-    assert lower_f["completeness"] == 1.0 and lower_f["n_scored"] == n_gt
+    assert est["completeness"] == pytest.approx(((H // 2 - 1) * W // 2 + 1) / n_gt)
+    assert est["n_scored_px"] == (H // 2 - 1) * W // 2 + 1 and est["n_valid_px"] == n_gt
+    assert kitti["n_scored_px"] == n_gt and kitti["n_valid_px"] == n_gt  # the default scores every gt pixel
     # the wrong row (depth 1 m against ~8 m) weighs one pixel without filling, a whole row with it
-    assert lower_f["d1_all"] == pytest.approx(W / n_gt, rel=1e-6)
-    assert lower_f["rmse_mm"] > lower["rmse_mm"] > 0
-    assert (layout.root / "eval/depth/val-groundtruth-fill/figures/b.png").is_file()
+    assert kitti["d1_pooled"] == pytest.approx(W / n_gt, rel=1e-6)
+    assert kitti["rmse_mm"] > est["rmse_mm"] > 0
+    assert (layout.root / "eval/depth/val-groundtruth/figures/b.png").is_file()
+
+
+def test_every_source_is_averaged_over_the_same_frames(tmp_path, capsys):
+    """A source without estimates on a hard frame must not average its easy frames only."""
+    layout, _ = _dataset(tmp_path)
+    easy_only, good = tmp_path / "easy_only", tmp_path / "good"
+    for fid in ("a", "b"):
+        m = read_depth_png(layout.groundtruth(fid))
+        write_depth_png(good / f"{fid}.png", m * 1.01)
+        write_depth_png(easy_only / f"{fid}.png", m if fid == "a" else np.zeros_like(m))  # abstains on b
+    assert _depth(layout, "--source", f"external:{easy_only}", "--name", "easy_only") == 0
+    assert _depth(layout, "--source", f"external:{good}", "--name", "good") == 0
+    assert main(["evaluate-depth", "--data", str(layout.root), "--source", "easy_only", "--source", "good",
+                 "--split", "all", "--figures", "0"]) == 0
+    text = capsys.readouterr().out
+    assert "lower: 1 frame(s) left out" in text
+    result = json.loads((layout.root / "eval/depth/all-groundtruth/metrics.json").read_text())
+    est = {s: result["sources"][s]["mean"]["over_estimated"]["lower"] for s in ("easy_only", "good")}
+    assert est["easy_only"]["n_frames"] == est["good"]["n_frames"] == 1  # frame b: easy_only has no estimate
+    assert result["frame_sets"]["over_estimated"]["lower"] == {"n_frames": 1, "left_out": ["b"]}
+    kitti = {s: result["sources"][s]["mean"]["kitti"]["lower"] for s in ("easy_only", "good")}
+    assert kitti["easy_only"]["n_frames"] == kitti["good"]["n_frames"] == 2
+    assert kitti["easy_only"]["rmse_mm"] > kitti["good"]["rmse_mm"]  # its empty frame counts against it
+    assert kitti["easy_only"]["n_unfilled_px"] == (H // 2) * W  # scored with the devkit's -1 m marker
+
+
+def _big_dataset(tmp_path, w=1242, h=375):
+    """Two frames of KITTI size with external maps only: 'inside' is exact in the 1216x352 crop, wrong outside."""
+    layout = DatasetLayout(tmp_path / "big")
+    gt = np.full((h, w), 20.0, np.float32)
+    inside = np.full((h, w), 5.0, np.float32)
+    top, left = h - 352, (w - 1216) // 2
+    inside[top:, left:left + 1216] = 20.0
+    lidar = np.zeros((h, w), np.float32)
+    lidar[h // 2::4, ::3] = 20.0
+    maps = tmp_path / "inside"
+    for fid in ("a", "b"):
+        layout.image_2(fid).parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(layout.image_2(fid)), np.zeros((h, w, 3), np.uint8))
+        write_depth_png(layout.velodyne_raw(fid), lidar)
+        write_depth_png(layout.groundtruth(fid), gt)
+        write_depth_png(maps / f"{fid}.png", inside)
+        atomic_write_json(layout.calib(fid), {"K": [[700.0, 0, w / 2], [0, 700.0, h / 2], [0, 0, 1]],
+                                              "baseline": 0.54, "image_size": [w, h]})
+    (layout.root / "splits").mkdir()
+    layout.split_file("train").write_text("a\n")
+    layout.split_file("val").write_text("b\n")
+    return layout
+
+
+def test_crop_kitti_scores_the_bottom_centre_1216x352(tmp_path, capsys):
+    layout = _big_dataset(tmp_path)
+    assert _depth(layout, "--source", f"external:{tmp_path / 'inside'}", "--name", "inside") == 0
+    base = ["evaluate-depth", "--data", str(layout.root), "--source", "inside", "--figures", "1"]
+    assert main(base + ["--crop", "kitti"]) == 0
+    assert "(KITTI 1216x352 bottom-centre crop)" in capsys.readouterr().out
+    crop = json.loads((layout.root / "eval/depth/val-groundtruth-crop_kitti/metrics.json").read_text())
+    m = crop["sources"]["inside"]["mean"]["kitti"]["all"]
+    assert crop["crop"] == "kitti" and m["rmse_mm"] == 0.0 and m["n_valid_px"] == 352 * 1216
+    assert (layout.root / "eval/depth/val-groundtruth-crop_kitti/figures/b.png").is_file()
+    assert main(base) == 0
+    capsys.readouterr()
+    full = json.loads((layout.root / "eval/depth/val-groundtruth/metrics.json").read_text())
+    assert full["sources"]["inside"]["mean"]["kitti"]["all"]["rmse_mm"] > 1000
+
+
+def test_crop_kitti_refuses_small_frames(tmp_path, capsys):
+    layout, _ = _dataset(tmp_path)
+    assert _depth(layout, "--source", f"external:{layout.root / 'groundtruth'}", "--name", "oracle") == 0
+    capsys.readouterr()
+    assert main(["evaluate-depth", "--data", str(layout.root), "--source", "oracle", "--crop", "kitti"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "groundtruth/b.png: --crop kitti needs frames of at least 1216x352" in err
 
 
 def test_a_lidar_only_source_does_not_read_the_right_image(tmp_path, capsys):

@@ -5,11 +5,11 @@ import cv2
 import numpy as np
 import pytest
 
+from depthseg.depth.devkit import d1_all, fill_disparity
 from depthseg.depth.external import ExternalSource
 from depthseg.depth.frame import Frame
-from depthseg.depth.metrics import d1_all
 from depthseg.depth.registry import SOURCES, build_source
-from depthseg.depth.stereo import SGBMParams, SGBMSource, compute_disparity, fill_background
+from depthseg.depth.stereo import SGBMParams, SGBMSource, compute_disparity
 from depthseg.errors import DepthsegError, KittiFormatError
 from depthseg.geometry.disparity import depth_to_disparity, disparity_to_depth
 from depthseg.io.depth_png import read_disparity_png, write_depth_png, write_disparity_png
@@ -46,8 +46,9 @@ def test_sgbm_on_real_kitti_2015_pair(pair, mode):
     assert d1 < 0.15, f"D1-all {d1:.3f}"
     assert 0.7 < (disp > 0).mean() < 1.0  # left-right check and speckle filter leave holes
     if mode == "3way":
-        dense = fill_background(disp)
+        dense = fill_disparity(disp)
         assert (dense > 0).all() and d1_all(dense, gt) < d1
+        assert d1_all(dense, gt) < 0.06  # the stereo devkit's way: 4.5 % on this pair (3-way, preFilterCap 63)
 
 
 def test_sgbm_colour_scales_penalties_by_channels():
@@ -64,9 +65,16 @@ def test_disparity_to_depth_uses_calibration():
     np.testing.assert_allclose(depth_to_disparity(z, 720.0, 0.54), [[0.0, 0.0, 10.0, 40.0]], rtol=1e-6)
 
 
-def test_fill_background_takes_the_farther_neighbour():
+def test_sgbm_uses_the_kitti_ocv_sgbm_prefilter_cap():
+    assert SGBMParams().matcher().getPreFilterCap() == 63  # the benchmark entry's; OpenCV's default is 0 (= 15)
+    assert build_source("sgbm?pre_filter_cap=15").params.matcher().getPreFilterCap() == 15
+    with pytest.raises(DepthsegError, match="pre_filter_cap must be in 0..63, got 64"):
+        SGBMParams(pre_filter_cap=64)
+
+
+def test_sgbm_fill_takes_the_farther_neighbour():
     d = np.array([[0, 5, 0, 0, 9, 0], [0, 0, 0, 0, 0, 0]], np.float32)
-    out = fill_background(d)
+    out = fill_disparity(d)
     assert out[0].tolist() == [5, 5, 5, 5, 9, 9]
     assert out[1].tolist() == out[0].tolist()  # the empty row is filled down its columns
 

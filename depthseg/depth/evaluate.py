@@ -7,66 +7,76 @@ Ground truth kinds (a folder of KITTI depth PNGs in the dataset):
 * ``dense``: full-frame ground truth of the synthetic world (``OUT/<DENSE_GT_DIR>/<id>.png``, 0 for sky); with it
   the upper-scene rows report the scene completeness.
 
-Every metric of :mod:`depthseg.depth.metrics` is computed per image, per convention (kitti, scadc) and per
-region (all, lower, upper; :mod:`depthseg.depth.regions`), then averaged over images. ``d1_all`` (on
-disparities through each frame's calibration, d = f * B / z) is added to every region of both conventions.
+Three tables (:data:`TABLES`), each for three regions (all, lower, upper; :mod:`depthseg.depth.regions`):
 
-Holes (pixels without an estimate), ``holes=``:
+* ``kitti``, the KITTI way: depth metrics as the KITTI **depth** devkit computes them (holes filled by its
+  ``interpolateBackground``, the nearer neighbour, then every gt pixel scored) and D1 as the **stereo** devkit
+  computes it (its fill, the smaller disparity, on the disparities d = f * B / z), pooled over the pixels of all
+  frames (``d1_pooled``, the benchmark's figure) and as a per-image mean (``d1_all``).
+* ``over_estimated``: errors and D1 over the pixels with an estimate only, printed with ``completeness``.
+* ``scadc``: SCADC's released metric (0 < gt <= 50 m, metres), on the depth-devkit-filled maps.
 
-* ``skip`` (default): the error metrics are taken over the pixels with an estimate, and ``completeness`` (share of
-  valid gt pixels with an estimate) stands beside them; D1-all counts a hole as an outlier.
-* ``fill``: each map's holes are first filled the KITTI stereo devkit's way (:func:`fill_holes`: background
-  interpolation along rows on the disparity), and every valid gt pixel is scored, as the KITTI benchmark scores an
-  incomplete submission. ``completeness`` is then 1 wherever the map had any estimate.
+**Every source is averaged over the same frames.** A row's per-image means are over the frames where every
+evaluated source has the row's metrics defined (valid ground truth in the region and, for ``over_estimated``, at
+least one estimate there); the frame count and the pixel counts (valid gt, scored) stand in every row and in
+``metrics.json``, and the frames left out of a row are listed there.
+
+``crop="kitti"`` scores KITTI Depth Completion's ``val_selection_cropped`` region (the bottom-centre 1216x352,
+:func:`depthseg.depth.devkit.kitti_crop`), cropping before filling as the devkit sees a cropped submission.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from depthseg.data.layout import DatasetLayout
-from depthseg.depth.metrics import CONVENTIONS, d1_all, depth_metrics, mean_over_images
-from depthseg.depth.regions import REGIONS, region_masks
-from depthseg.depth.stereo import fill_background
+from depthseg.depth.devkit import d1_counts, fill_disparity, kitti_crop
+from depthseg.depth.metrics import KITTI, SCADC, depth_errors
+from depthseg.depth.regions import REGIONS, stacked_region_masks
 from depthseg.errors import DepthsegError, require_file
-from depthseg.geometry.disparity import depth_to_disparity, disparity_to_depth
 from depthseg.io.depth_png import read_depth_png
 
 # Kinds of ground truth and where a dataset keeps them (see depthseg.data.layout).
 GT_FOLDERS = {"groundtruth": DatasetLayout.groundtruth, "dense": DatasetLayout.dense}
 GT_TITLES = {"groundtruth": "KITTI (lidar) ground truth", "dense": "dense ground truth"}
-HOLES = ("skip", "fill")
+CROPS = ("none", "kitti")
 
-
-def fill_holes(depth: np.ndarray, focal: float, baseline: float) -> np.ndarray:
-    """A depth map with its holes filled as the KITTI stereo devkit fills a submitted disparity map.
-
-    The depth is turned into disparity (d = f * B / z), filled by
-    :func:`depthseg.depth.stereo.fill_background` (a gap in a row takes the farther of its two bordering
-    estimates, a row end the nearest one) and turned back into depth.
-
-    Args:
-        depth: ``[H, W]`` metres, 0 = unknown.
-        focal: pixels; baseline: metres.
-
-    Returns:
-        ``[H, W] float32`` metres, dense unless the map had no estimate at all.
-    """
-    return disparity_to_depth(fill_background(depth_to_disparity(depth, focal, baseline)), focal, baseline)
+TABLES = {
+    "kitti": "the KITTI way: depth metrics as the KITTI depth devkit (holes filled by io_depth.h's "
+             "interpolateBackground: a row gap takes the nearer neighbour's depth), every gt pixel > 0 scored; D1 as "
+             "the KITTI stereo devkit (io_disp.h's fill: the smaller disparity, i.e. the farther neighbour), "
+             "d1_pooled over the pixels of all frames (the benchmark's figure), d1_all per-image mean",
+    "over_estimated": "over estimated pixels only (KITTI validity, no fill): errors and D1 over the gt pixels that "
+                      "have an estimate; rewards abstaining, read it with completeness",
+    "scadc": "SCADC's released metric: valid 0 < gt <= 50 m, metres, every gt pixel scored after the depth "
+             "devkit's fill",
+}
+TABLE_COLUMNS = {
+    "kitti": ("n_frames", "n_valid_px", "rmse_mm", "mae_mm", "irmse_per_km", "imae_per_km", "silog",
+              "sq_rel_devkit", "abs_rel", "delta1", "d1_pooled", "d1_all", "completeness"),
+    "over_estimated": ("n_frames", "n_valid_px", "n_scored_px", "rmse_mm", "mae_mm", "irmse_per_km",
+                       "imae_per_km", "abs_rel", "delta1", "d1_all", "completeness", "completeness_delta1"),
+    "scadc": ("n_frames", "n_valid_px", "rmse_m", "mae_m", "irmse_per_m", "imae_per_m", "abs_rel",
+              "sq_rel_eigen_m", "delta1", "delta2", "delta3"),
+}
+PERCENT = {"delta1", "delta2", "delta3", "completeness", "completeness_delta1", "d1_all", "d1_pooled"}
+FRAME_COUNTS = ("n_valid_px", "n_scored_px", "n_unfilled_px", "d1_outliers_px", "d1_valid_px")
 
 
 def frame_calib(layout: DatasetLayout, frame_id: str) -> tuple[float, float]:
-    """``(focal, baseline)`` of a frame: pixels, metres."""
+    """``(focal, baseline)`` of a frame: pixels, metres (from a calibration dict or a typed record)."""
     calib = layout.read_calib(frame_id)
     try:
-        return float(np.asarray(calib["K"], dtype=np.float64)[0][0]), float(calib["baseline"])
-    except (KeyError, TypeError, ValueError, IndexError) as e:
+        get = calib.get if isinstance(calib, Mapping) else lambda k: getattr(calib, k)
+        return float(np.asarray(get("K"), dtype=np.float64)[0][0]), float(get("baseline"))
+    except (AttributeError, KeyError, TypeError, ValueError, IndexError) as e:
         raise DepthsegError(f"{layout.calib(frame_id)}: needs K and baseline ({e})") from None
 
 
@@ -86,49 +96,93 @@ def check_sources(layout: DatasetLayout, names: Sequence[str]) -> None:
                                 f"(have: {', '.join(have) or 'none'}; run `depthseg depth --source ...`)")
 
 
-def frame_metrics(pred: np.ndarray, gt: np.ndarray, sparse_lidar: np.ndarray, focal: float,
+def to_disparity(depth: torch.Tensor, focal: float, baseline: float) -> torch.Tensor:
+    """``d = f * B / z``, 0 where the depth is unknown (tensor version of depthseg.geometry.disparity)."""
+    ok = torch.isfinite(depth) & (depth > 0)
+    return torch.where(ok, focal * baseline / torch.where(ok, depth, 1.0), 0.0)
+
+
+def frame_metrics(pred: np.ndarray | torch.Tensor, gt: np.ndarray | torch.Tensor,
+                  sparse_lidar: np.ndarray | torch.Tensor, focal: float,
                   baseline: float) -> dict[str, dict[str, dict[str, float]]]:
-    """All metrics of one map: ``{convention: {region: {metric: value}}}``.
+    """All metrics of one map: ``{table: {region: {metric: value}}}`` (tables of :data:`TABLES`).
 
     Args:
         pred: ``[H, W]`` estimate, metres, 0 = unknown.
         gt: ``[H, W]`` ground truth, metres, 0 = none.
         sparse_lidar: ``[H, W]`` the frame's velodyne_raw (metres), which defines the regions.
-        focal: pixels; baseline: metres (for D1-all on disparities).
+        focal: pixels; baseline: metres (for D1 on disparities).
+
+    Returns:
+        Per table and region the metrics of :func:`depthseg.depth.metrics.depth_errors`, ``d1_all`` and the D1
+        counts ``d1_outliers_px`` / ``d1_valid_px`` (not for ``scadc``), NaN where undefined.
     """
-    masks = region_masks(sparse_lidar)
-    disp, gt_disp = depth_to_disparity(pred, focal, baseline), depth_to_disparity(gt, focal, baseline)
+    p = torch.as_tensor(pred, dtype=torch.float64)
+    g = torch.as_tensor(gt, dtype=torch.float64)
+    masks = stacked_region_masks(torch.as_tensor(sparse_lidar))  # [R, H, W]
+    disp, gt_disp = to_disparity(p, focal, baseline), to_disparity(g, focal, baseline)
+    gt_disp = torch.where(KITTI.valid(g), gt_disp, 0.0)
+    tables = {
+        "kitti": (depth_errors(p, g, masks, KITTI, "devkit"), d1_counts(fill_disparity(disp), gt_disp, masks)),
+        "over_estimated": (depth_errors(p, g, masks, KITTI, "estimated"), d1_counts(disp, gt_disp, masks & (disp > 0))),
+        "scadc": (depth_errors(p, g, masks, SCADC, "devkit"), None),
+    }
     out: dict[str, dict[str, dict[str, float]]] = {}
-    for cname, conv in CONVENTIONS.items():
-        valid = conv.valid(gt)
-        out[cname] = {}
-        for region in REGIONS:
-            m = depth_metrics(pred, gt, conv, masks[region])
-            m["d1_all"] = d1_all(disp, np.where(valid, gt_disp, 0), masks[region])
-            out[cname][region] = m
+    for name, (errors, d1) in tables.items():
+        out[name] = {}
+        for i, region in enumerate(REGIONS):
+            m = {k: (int(v[i]) if k.startswith("n_") else float(v[i])) for k, v in errors.items()}
+            if d1 is not None:
+                bad, n = int(d1[0][i]), int(d1[1][i])
+                m.update(d1_all=bad / n if n else math.nan, d1_outliers_px=bad, d1_valid_px=n)
+            out[name][region] = m
+    return out
+
+
+def defined(m: Mapping[str, float]) -> bool:
+    """Whether a frame's row has metrics: valid gt in the region and at least one scored pixel."""
+    return m["n_valid_px"] > 0 and m["n_scored_px"] > 0
+
+
+def mean_over_frames(per_frame: Mapping[str, Mapping[str, float]], frames: Sequence[str]) -> dict[str, float]:
+    """Per-image means over ``frames`` of one source's row, with the row's counts.
+
+    Counts (``n_*_px``, D1's) are summed; ``n_frames`` = len(frames); ``d1_pooled`` = D1 outliers / D1 pixels over
+    all the frames. Metrics NaN on a frame (e.g. SILog where nothing has a logarithm) are left out of their mean.
+    """
+    out: dict[str, float] = {"n_frames": len(frames)}
+    keys = list(next(iter(per_frame.values()), {}))
+    for key in keys:
+        vals = np.array([per_frame[f][key] for f in frames], np.float64)
+        if key in FRAME_COUNTS:
+            out[key] = int(vals.sum())
+        else:
+            ok = np.isfinite(vals)
+            out[key] = float(vals[ok].mean()) if ok.any() else math.nan
+    if "d1_valid_px" in out:
+        out["d1_pooled"] = out["d1_outliers_px"] / out["d1_valid_px"] if out["d1_valid_px"] else math.nan
     return out
 
 
 def evaluate_depth(layout: DatasetLayout, sources: Sequence[str], frame_ids: Sequence[str], gt: str = "groundtruth",
-                   progress: bool = True, holes: str = "skip") -> dict[str, Any]:
+                   progress: bool = True, crop: str = "none") -> dict[str, Any]:
     """Evaluate the maps ``OUT/depth/<source>/<id>.png`` of each source on the given frames.
-
-    With ``holes="skip"`` the error metrics are over the pixels with an estimate, ``completeness`` beside them;
-    with ``holes="fill"`` each map is first filled by :func:`fill_holes` and every valid gt pixel is scored.
 
     Frames without ground truth of that kind are skipped and listed under ``"without_gt"`` (KITTI Depth
     Completion annotates frames 5 to n-6 of a drive only, so some KITTI Semantics frames have none).
 
     Returns:
-        ``{"gt", "holes", "frames", "without_gt", "sources": {name: {"mean": {conv: {region: metrics}},
-        "per_frame": {id: {conv: {region: metrics}}}}}}``; means are per-image means over ``frames``.
+        ``{"gt", "crop", "frames", "without_gt", "tables": {table: description},
+        "frame_sets": {table: {region: {"n_frames", "left_out"}}},
+        "sources": {name: {"mean": {table: {region: metrics}}, "per_frame": {id: {table: {region: metrics}}}}}}``;
+        the means of a (table, region) row are over the same frames for every source (``frame_sets``).
 
     Raises:
         DepthsegError: no frame has ground truth, or a missing source folder, map, lidar map or calibration
-            (naming the file).
+            (naming the file), or an unknown crop.
     """
-    if holes not in HOLES:
-        raise DepthsegError(f"unknown holes mode {holes!r}; valid: {', '.join(HOLES)}")
+    if crop not in CROPS:
+        raise DepthsegError(f"unknown crop {crop!r}; valid: {', '.join(CROPS)}")
     check_sources(layout, sources)
     without_gt = [f for f in frame_ids if not gt_path(layout, gt, f).is_file()]
     frame_ids = [f for f in frame_ids if f not in set(without_gt)]
@@ -140,64 +194,69 @@ def evaluate_depth(layout: DatasetLayout, sources: Sequence[str], frame_ids: Seq
         g = read_depth_png(require_file(gt_path(layout, gt, fid), f"{gt} ground truth"))
         lidar = read_depth_png(require_file(layout.velodyne_raw(fid), "velodyne_raw (defines the regions)"))
         focal, baseline = frame_calib(layout, fid)
+        full = g.shape
+        if crop == "kitti":
+            try:
+                g, lidar = kitti_crop(g), kitti_crop(lidar)
+            except DepthsegError as e:
+                raise DepthsegError(f"{gt_path(layout, gt, fid)}: {e}") from None
         for s in sources:
             p = read_depth_png(require_file(layout.depth(s, fid), f"depth map of source {s!r}"))
+            if crop == "kitti" and p.shape == full:
+                p = kitti_crop(p)  # a full-frame map; one already cropped to 1216x352 is taken as it is
             if p.shape != g.shape:
                 raise DepthsegError(f"{layout.depth(s, fid)}: shape {p.shape} differs from the ground truth's "
                                     f"{g.shape}")
-            if holes == "fill":
-                p = fill_holes(p, focal, baseline)
             per[s][fid] = frame_metrics(p, g, lidar, focal, baseline)
-    result: dict[str, Any] = {"gt": gt, "holes": holes, "frames": list(frame_ids), "without_gt": without_gt,
-                              "sources": {}}
-    for s in sources:
-        frames = per[s]
-        mean = {c: {r: mean_over_images([frames[f][c][r] for f in frame_ids]) for r in REGIONS} for c in CONVENTIONS}
-        result["sources"][s] = {"mean": mean, "per_frame": frames}
-    return result
+    frame_sets: dict[str, dict[str, Any]] = {}
+    means: dict[str, dict[str, dict[str, Any]]] = {s: {} for s in sources}
+    for table in TABLES:
+        frame_sets[table] = {}
+        for s in sources:
+            means[s][table] = {}
+        for region in REGIONS:
+            common = [f for f in frame_ids if all(defined(per[s][f][table][region]) for s in sources)]
+            frame_sets[table][region] = {"n_frames": len(common),
+                                         "left_out": [f for f in frame_ids if f not in set(common)]}
+            for s in sources:
+                means[s][table][region] = mean_over_frames({f: per[s][f][table][region] for f in frame_ids}, common)
+    return {"gt": gt, "crop": crop, "frames": list(frame_ids), "without_gt": without_gt, "tables": dict(TABLES),
+            "frame_sets": frame_sets,
+            "sources": {s: {"mean": means[s], "per_frame": per[s]} for s in sources}}
 
 
-def _fmt(v: float, scale: float = 1.0) -> str:
+def _fmt(v: float | None, scale: float = 1.0) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
+    if isinstance(v, int):
+        return str(v)
     v = v * scale
     return f"{v:.0f}" if abs(v) >= 1000 else f"{v:.4g}"
 
 
-TABLE_COLUMNS = {
-    "kitti": ("rmse_mm", "mae_mm", "irmse_per_km", "imae_per_km", "abs_rel", "delta1", "completeness",
-              "completeness_delta1", "d1_all"),
-    "scadc": ("rmse_m", "mae_m", "irmse_per_m", "imae_per_m", "abs_rel", "sq_rel", "delta1", "delta2", "delta3"),
-}
-
-
 def format_table(result: dict[str, Any]) -> str:
-    """Plain-text tables (one per convention) of the per-image means; shares (delta, completeness, D1) in %.
-
-    The header says which pixels the errors are over (``result["holes"]``, ``skip`` when absent).
-    """
-    lines = [f"ground truth: {result['gt']}, {len(result['frames'])} frames (per-image means; shares in %)"]
-    if result.get("holes", "skip") == "fill":
-        lines.append("holes filled KITTI-devkit style (background interpolation) before scoring: errors over "
-                     "every gt pixel")
-    else:
-        lines.append("errors over pixels with an estimate; completeness = share of gt pixels with an estimate; "
-                     "d1_all counts a missing estimate as bad")
+    """Plain-text tables (one per table of :data:`TABLES`) of the per-image means; shares in %."""
+    crop = " (KITTI 1216x352 bottom-centre crop)" if result.get("crop") == "kitti" else ""
+    lines = [f"ground truth: {result['gt']}{crop}, {len(result['frames'])} frames; per-image means over the same "
+             "frames for every source (n_frames), pixel counts summed over them; shares in %"]
     if result.get("without_gt"):
         lines.append(f"skipped {len(result['without_gt'])} frame(s) without {GT_TITLES[result['gt']]}: "
                      + ", ".join(result["without_gt"][:8]) + (" ..." if len(result["without_gt"]) > 8 else ""))
-    pct = {"delta1", "delta2", "delta3", "completeness", "completeness_delta1", "d1_all"}
     width = max([len(s) for s in result["sources"]] + [6])
-    for conv, cols in TABLE_COLUMNS.items():
-        lines.append("")
-        lines.append(f"[{conv}] " + ("valid gt > 0.1 m" if conv == "kitti" else "valid 0 < gt <= 50 m"))
-        head = f"{'source':<{width}}  {'region':<6}  " + "  ".join(f"{c:>11}" for c in cols)
-        lines.append(head)
+    for table, cols in TABLE_COLUMNS.items():
+        lines += ["", f"[{table}] {result['tables'][table]}"]
+        left_out = {r: v["left_out"] for r, v in result["frame_sets"][table].items() if v["left_out"]}
+        for region, ids in left_out.items():
+            lines.append(f"  {region}: {len(ids)} frame(s) left out (no valid gt there, or a source without any "
+                         "estimate there)")
+        heads = [f"{c:>{max(len(c), 9)}}" for c in cols]
+        lines.append(f"{'source':<{width}}  {'region':<6}  " + "  ".join(heads))
         for s, data in result["sources"].items():
             for region in REGIONS:
-                m = data["mean"][conv][region]
-                cells = [_fmt(m.get(c, math.nan), 100.0 if c in pct else 1.0) for c in cols]
-                lines.append(f"{s:<{width}}  {region:<6}  " + "  ".join(f"{c:>11}" for c in cells))
+                m = data["mean"][table][region]
+                cells = [_fmt(m.get(c, math.nan), 100.0 if c in PERCENT else 1.0) for c in cols]
+                lines.append(f"{s:<{width}}  {region:<6}  "
+                             + "  ".join(f"{x:>{len(h)}}" for x, h in zip(cells, heads, strict=True)))
     return "\n".join(lines)
 
 

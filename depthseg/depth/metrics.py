@@ -1,32 +1,34 @@
-"""Depth metrics, units in the names, on one image at a time (datasets average them per image).
+"""Depth metrics on torch tensors, per image: the one implementation for ``evaluate-depth`` (CPU) and for
+in-training validation (any device; :class:`depthseg.depth.val_metric.DepthErrorMetric` wraps it as a
+torchmetrics ``Metric``).
 
-Two conventions:
+Conventions (which ground truth is valid, which units):
 
-* **KITTI** (depth-completion benchmark, SSDC): valid ground truth ``gt > 0.1 m``, no cap;
-  ``rmse_mm``, ``mae_mm``, ``irmse_per_km``, ``imae_per_km``.
-* **SCADC** (its released evaluation): valid ``0 < gt <= 50 m``; ``rmse_m``, ``mae_m``, ``irmse_per_m``,
-  ``imae_per_m``.
+* **KITTI** (the depth-completion devkit): every ground-truth pixel ``gt > 0``, no cap; ``rmse_mm``, ``mae_mm``,
+  ``irmse_per_km``, ``imae_per_km``.
+* **SSDC** (Ma et al.'s evaluation code): as KITTI, but ``gt > 0.1 m``. The 0.1 m threshold is SSDC's, not the
+  benchmark's.
+* **SCADC** (its released evaluation): ``0 < gt <= 50 m``; ``rmse_m``, ``mae_m``, ``irmse_per_m``, ``imae_per_m``.
 
-Both also give ``abs_rel`` = mean(|p - g| / g), ``sq_rel`` = mean((p - g)^2 / g) in metres, and
-``delta1/2/3`` = share with max(p/g, g/p) < 1.25, 1.25^2, 1.25^3.
+Holes (pixels without an estimate), ``holes=``:
 
-**Errors are over pixels with an estimate.** The error metrics (RMSE, MAE, iRMSE, iMAE, AbsRel, SqRel and the
-deltas) are taken where the ground truth is valid **and** the estimate is known (> 0); pixels without an
-estimate are left out of them. This differs from the KITTI leaderboards, which score every ground-truth pixel
-(the stereo devkit first fills holes by background interpolation; ``depthseg evaluate-depth --holes fill`` does
-the same before scoring, :func:`depthseg.depth.evaluate.fill_holes`). So that a source cannot look good by
-abstaining, how much of the valid ground truth has an estimate is reported beside the errors:
-``completeness`` = share of valid gt pixels with an estimate, ``completeness_delta1`` = share of valid gt pixels
-with an estimate within 1.25 of the truth (a missing estimate counts as a miss). On the upper scene with
-dense ground truth these are the scene-completeness numbers.
+* ``"devkit"`` (the KITTI way, the default): the map is first filled as the KITTI **depth** devkit fills it
+  (:func:`depthseg.depth.devkit.fill_depth`), then **every** valid ground-truth pixel is scored. A pixel that the
+  fill leaves empty is scored as the devkit scores it, with its invalid marker -1 m (an error of g + 1 m, an inverse
+  error of 1/g + 1 per metre), a miss for the deltas; SILog, whose logarithm the devkit cannot take there (NaN),
+  leaves those pixels out (``n_unfilled_px`` counts them).
+* ``"estimated"``: the errors are over the valid ground-truth pixels that have an estimate only. This rewards
+  abstaining (a map that keeps only its best pixels scores better), so read it with ``completeness``.
 
-``d1_all`` is the KITTI stereo 2015 outlier rate on disparities: a pixel is bad when |d - d_gt| > 3 px and
-> 5 % of d_gt, or when it has no estimate; bad / valid gt, so unlike the errors above it counts every valid gt
-pixel (the benchmark fills holes before scoring; use ``--holes fill`` or ``fill=background`` on ``sgbm`` for its
-behaviour).
-
-Written with numpy on masks (torchmetrics has no masked, per-image, inverse-depth KITTI metrics, and the
-readers and tools need no torch).
+Metrics (all conventions): the four length / inverse-length errors above;
+``abs_rel`` = mean(|e| / g); ``sq_rel_devkit`` = mean(e^2 / g^2) (the depth devkit's "squared relative error");
+``sq_rel_eigen_m`` = mean(e^2 / g) in metres (Eigen et al.'s "Sq Rel", as monodepth-style code computes it);
+``silog`` = 100 * sqrt(mean(d^2) - mean(d)^2) with d = ln g - ln p (the depth benchmark's SILog, in its unit
+log(m) * 100); ``delta1/2/3`` = share with max(p/g, g/p) < 1.25, 1.25^2, 1.25^3; ``completeness`` = share of valid
+gt pixels that the map itself estimates (before any fill), ``completeness_delta1`` = share of valid gt pixels with
+an own estimate within 1.25 of the truth. Counts: ``n_valid_px`` (valid gt pixels), ``n_scored_px`` (pixels the
+errors are over), ``n_unfilled_px`` (``devkit``: pixels still empty after the fill).
+Errors are e = p - g. Values are NaN where no pixel is scored.
 """
 
 from __future__ import annotations
@@ -35,8 +37,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
-NAN = float("nan")
+from depthseg.depth.devkit import fill_depth
+
+HOLES = ("devkit", "estimated")
+DEVKIT_INVALID_M = -1.0  # what the devkits' readers store for a pixel without a value
 
 
 @dataclass(frozen=True)
@@ -44,7 +50,7 @@ class Convention:
     """Which ground truth is valid and in what units errors are given.
 
     Attributes:
-        name: ``"kitti"`` or ``"scadc"``.
+        name: ``"kitti"``, ``"ssdc"`` or ``"scadc"``.
         min_depth: gt must be greater than this, metres.
         max_depth: gt must be at most this, metres (inf = no cap).
         length_scale: metres -> reported length unit (1000 for mm).
@@ -61,115 +67,129 @@ class Convention:
     inverse_scale: float
     inverse_unit: str
 
-    def valid(self, gt: np.ndarray) -> np.ndarray:
-        """``[H, W] bool``: pixels whose ground truth this convention scores."""
+    def valid(self, gt: torch.Tensor) -> torch.Tensor:
+        """Bool tensor: pixels whose ground truth this convention scores."""
         return (gt > self.min_depth) & (gt <= self.max_depth)
 
     def metric_names(self) -> tuple[str, ...]:
+        """The error metrics :func:`depth_errors` returns (besides the counts and the completeness)."""
         return (f"rmse_{self.length_unit}", f"mae_{self.length_unit}", f"irmse_{self.inverse_unit}",
-                f"imae_{self.inverse_unit}", "abs_rel", "sq_rel", "delta1", "delta2", "delta3",
-                "completeness", "completeness_delta1")
+                f"imae_{self.inverse_unit}", "abs_rel", "sq_rel_devkit", "sq_rel_eigen_m", "silog",
+                "delta1", "delta2", "delta3")
 
 
-KITTI = Convention("kitti", 0.1, math.inf, 1000.0, "mm", 1000.0, "per_km")
+KITTI = Convention("kitti", 0.0, math.inf, 1000.0, "mm", 1000.0, "per_km")
+SSDC = Convention("ssdc", 0.1, math.inf, 1000.0, "mm", 1000.0, "per_km")
 SCADC = Convention("scadc", 0.0, 50.0, 1.0, "m", 1.0, "per_m")
-CONVENTIONS = {c.name: c for c in (KITTI, SCADC)}
+CONVENTIONS = {c.name: c for c in (KITTI, SSDC, SCADC)}
+COUNTS = ("n_valid_px", "n_scored_px", "n_unfilled_px")
+COMPLETENESS = ("completeness", "completeness_delta1")
 
 
-def depth_metrics(pred: np.ndarray, gt: np.ndarray, convention: Convention = KITTI,
-                  region: np.ndarray | None = None) -> dict[str, float]:
-    """Metrics of one depth map: errors over the valid gt pixels that have an estimate, completeness beside them.
+def convention_of(convention: Convention | str) -> Convention:
+    """A :class:`Convention` or its name."""
+    if isinstance(convention, Convention):
+        return convention
+    if convention not in CONVENTIONS:
+        raise ValueError(f"unknown convention {convention!r}; valid: {', '.join(CONVENTIONS)}")
+    return CONVENTIONS[convention]
 
-    The error metrics leave out pixels without an estimate (KITTI's leaderboards would count them; fill the
-    map first for that, see the module doc); ``completeness`` and ``completeness_delta1`` are shares of all
-    valid gt pixels.
+
+def _as_tensor(x: torch.Tensor | np.ndarray) -> torch.Tensor:
+    return x if isinstance(x, torch.Tensor) else torch.from_numpy(np.asarray(x))
+
+
+def _work_dtype(device: torch.device) -> torch.dtype:
+    return torch.float32 if device.type == "mps" else torch.float64  # MPS has no float64
+
+
+def _mean(x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """Mean of ``x`` over the last two dims where ``m``; NaN where ``m`` is empty."""
+    return torch.where(m, x, 0).sum((-2, -1)) / m.sum((-2, -1)).to(x.dtype)
+
+
+def depth_errors(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarray,
+                 mask: torch.Tensor | np.ndarray | None = None, convention: Convention | str = KITTI,
+                 holes: str = "devkit") -> dict[str, torch.Tensor]:
+    """Depth metrics of each image (see the module doc for every key).
 
     Args:
-        pred: ``[H, W]`` estimated depth, metres, 0 (or negative, NaN) = unknown.
-        gt: ``[H, W]`` ground-truth depth, metres, 0 = none.
-        convention: :data:`KITTI` or :data:`SCADC`.
-        region: optional ``[H, W] bool`` restricting the pixels scored.
+        pred: ``[..., H, W]`` estimated depth, metres, <= 0 or NaN = unknown (e.g. ``[B, 1, H, W]`` network output).
+        gt: ``[..., H, W]`` ground truth, metres, 0 = none.
+        mask: optional bool tensor restricting the pixels scored; it broadcasts with ``pred`` and ``gt``, e.g.
+            ``[B, R, H, W]`` region masks against ``[B, 1, H, W]`` maps score R regions of each image at once.
+        convention: :data:`KITTI`, :data:`SSDC`, :data:`SCADC` or one of their names.
+        holes: ``"devkit"`` (fill as the depth devkit does, score every valid gt pixel) or ``"estimated"``
+            (errors over the pixels with an estimate only).
 
     Returns:
-        The convention's metrics (see :meth:`Convention.metric_names`) plus ``n_valid`` (valid gt pixels) and
-        ``n_scored`` (of those, with an estimate: the pixels the error metrics are taken over). Metrics are NaN
-        where they have no pixel.
+        ``{name: tensor}`` over the broadcast leading shape (``[B, 1]`` for ``[B, 1, H, W]`` inputs); the metrics
+        float64 (float32 on MPS), NaN where undefined; the ``n_*_px`` counts int64. On the inputs' device.
     """
-    pred = np.asarray(pred, np.float64)
-    gt = np.asarray(gt, np.float64)
-    if pred.shape != gt.shape:
-        raise ValueError(f"pred {pred.shape} and gt {gt.shape} differ in shape")
-    valid = convention.valid(np.nan_to_num(gt, nan=0.0))
-    if region is not None:
-        valid &= region
-    known = valid & np.isfinite(pred) & (pred > 0)
-    n_valid, n_scored = int(valid.sum()), int(known.sum())
-    c = convention
-    names = c.metric_names()
-    out = dict.fromkeys(names, NAN)
-    out.update(n_valid=n_valid, n_scored=n_scored)
-    if n_valid == 0:
-        return out
-    p, g = pred[known], gt[known]
-    ratio = np.maximum(p / g, g / p) if n_scored else np.zeros(0)
-    out["completeness"] = n_scored / n_valid
-    out["completeness_delta1"] = float((ratio < 1.25).sum()) / n_valid
-    if n_scored == 0:
-        return out
+    if holes not in HOLES:
+        raise ValueError(f"unknown holes mode {holes!r}; valid: {', '.join(HOLES)}")
+    c = convention_of(convention)
+    pred = _as_tensor(pred)
+    gt = _as_tensor(gt).to(pred.device)
+    if pred.shape[-2:] != gt.shape[-2:]:
+        raise ValueError(f"pred {tuple(pred.shape)} and gt {tuple(gt.shape)} differ in size")
+    dt = _work_dtype(pred.device)
+    pred = pred.to(dt)
+    own = torch.isfinite(pred) & (pred > 0)  # the map's own estimates
+    own_p = torch.where(own, pred, 1.0)
+    gt = torch.nan_to_num(gt.to(dt), nan=0.0)
+    valid = c.valid(gt)
+    if mask is not None:
+        valid = valid & _as_tensor(mask).to(pred.device)
+    if holes == "devkit":
+        filled = fill_depth(pred)
+        has = filled > 0
+        p = torch.where(has, filled, DEVKIT_INVALID_M)
+        scored = valid
+    else:
+        has, p = own, own_p  # 1.0 where unscored keeps the arithmetic finite
+        scored = valid & own
+    g = torch.where(valid, gt, 1.0)
     err = p - g
     inv_err = 1.0 / p - 1.0 / g
-    out[names[0]] = float(np.sqrt(np.mean(err**2))) * c.length_scale
-    out[names[1]] = float(np.mean(np.abs(err))) * c.length_scale
-    out[names[2]] = float(np.sqrt(np.mean(inv_err**2))) * c.inverse_scale
-    out[names[3]] = float(np.mean(np.abs(inv_err))) * c.inverse_scale
-    out["abs_rel"] = float(np.mean(np.abs(err) / g))
-    out["sq_rel"] = float(np.mean(err**2 / g))
+    ratio = torch.where(has, torch.maximum(p / g, g / p), math.inf)  # a pixel without a value misses
+    log_ok = scored & has
+    d = torch.where(log_ok, torch.log(g) - torch.log(torch.where(has, p, 1.0)), 0)
+    n_log = log_ok.sum((-2, -1)).to(dt)
+    mean_d = d.sum((-2, -1)) / n_log
+    silog = 100.0 * torch.sqrt(((d * d).sum((-2, -1)) / n_log - mean_d**2).clamp(min=0))
+    n_valid = valid.sum((-2, -1))
+    own_ok = valid & own
+    own_close = own_ok & (torch.maximum(own_p / g, g / own_p) < 1.25)
+    out = {
+        "n_valid_px": n_valid,
+        "n_scored_px": scored.sum((-2, -1)),
+        "n_unfilled_px": (scored & ~has).sum((-2, -1)),
+        f"rmse_{c.length_unit}": torch.sqrt(_mean(err * err, scored)) * c.length_scale,
+        f"mae_{c.length_unit}": _mean(err.abs(), scored) * c.length_scale,
+        f"irmse_{c.inverse_unit}": torch.sqrt(_mean(inv_err * inv_err, scored)) * c.inverse_scale,
+        f"imae_{c.inverse_unit}": _mean(inv_err.abs(), scored) * c.inverse_scale,
+        "abs_rel": _mean(err.abs() / g, scored),
+        "sq_rel_devkit": _mean((err / g) ** 2, scored),
+        "sq_rel_eigen_m": _mean(err * err / g, scored),
+        "silog": silog,
+        "completeness": own_ok.sum((-2, -1)).to(dt) / n_valid,
+        "completeness_delta1": own_close.sum((-2, -1)).to(dt) / n_valid,
+    }
     for k in (1, 2, 3):
-        out[f"delta{k}"] = float(np.mean(ratio < 1.25**k))
+        out[f"delta{k}"] = _mean((ratio < 1.25**k).to(dt), scored)
     return out
 
 
-def d1_all(disp: np.ndarray, gt_disp: np.ndarray, region: np.ndarray | None = None) -> float:
-    """KITTI stereo 2015 D1 outlier rate.
+def __getattr__(name: str):
+    # ``depthseg.depth.metrics.DepthErrorMetric`` without importing torchmetrics (seconds) for every user of the
+    # functional metrics.
+    if name == "DepthErrorMetric":
+        from depthseg.depth.val_metric import DepthErrorMetric
 
-    Args:
-        disp: ``[H, W]`` estimated disparity, pixels, <= 0 = missing (counted as bad).
-        gt_disp: ``[H, W]`` ground-truth disparity, pixels, 0 = none.
-        region: optional ``[H, W] bool`` restricting the pixels scored.
+        return DepthErrorMetric
+    if name == "d1_all":  # its old home; D1 lives in depthseg.depth.devkit
+        from depthseg.depth.devkit import d1_all
 
-    Returns:
-        Share (0..1) of valid gt pixels that have no estimate or have |d - d_gt| > 3 px and > 5 % of d_gt;
-        NaN without valid gt.
-    """
-    disp = np.asarray(disp, np.float64)
-    gt_disp = np.asarray(gt_disp, np.float64)
-    valid = gt_disp > 0
-    if region is not None:
-        valid &= region
-    if not valid.any():
-        return NAN
-    known = np.isfinite(disp) & (disp > 0)
-    err = np.abs(np.where(known, disp, 0.0) - gt_disp)
-    bad = valid & (~known | ((err > 3.0) & (err > 0.05 * gt_disp)))  # missing is bad whatever the true disparity
-    return float(bad.sum() / valid.sum())
-
-
-def mean_over_images(per_image: list[dict[str, float]]) -> dict[str, float]:
-    """Per-image mean of each metric, skipping images where it is NaN; counts are summed.
-
-    Returns:
-        The means, plus ``n_images`` (images with a defined value, for the first metric).
-    """
-    if not per_image:
-        return {}
-    out: dict[str, float] = {}
-    for key in per_image[0]:
-        vals = np.array([m[key] for m in per_image], np.float64)
-        if key.startswith("n_"):
-            out[key] = int(vals.sum())
-        else:
-            ok = np.isfinite(vals)
-            out[key] = float(vals[ok].mean()) if ok.any() else NAN
-    first = next(k for k in per_image[0] if not k.startswith("n_"))
-    out["n_images"] = int(sum(np.isfinite(m[first]) for m in per_image))
-    return out
+        return d1_all
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

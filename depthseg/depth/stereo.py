@@ -1,7 +1,8 @@
 """``sgbm``: OpenCV semi-global block matching on the rectified colour pair, converted to metric depth.
 
 Defaults follow the KITTI benchmark's "OCV-SGBM" entry: block size 3, P1 = 4 * bs^2, P2 = 32 * bs^2,
-128 disparities, uniqueness ratio 10, speckle window 100 with range 32, disp12MaxDiff 1. Two deliberate choices:
+128 disparities, preFilterCap 63, uniqueness ratio 10, speckle window 100 with range 32, disp12MaxDiff 1 (OpenCV's
+own default preFilterCap, 0, means 15 inside the matcher). Two deliberate choices:
 
 * **Grey input.** OpenCV sums the matching cost over channels, so on a 3-channel image the smoothness penalties
   must be multiplied by the channel count to mean the same thing (OpenCV's own suggestion is
@@ -17,7 +18,8 @@ Defaults follow the KITTI benchmark's "OCV-SGBM" entry: block size 3, P1 = 4 * b
 The left-right consistency check is OpenCV's own: ``disp12MaxDiff = 1`` drops pixels whose left and right
 disparities differ by more than one pixel. Speckle range is in pixels (OpenCV scales it by 16 internally).
 Invalid pixels are 0. Optional hole filling (``fill=background``) is the KITTI stereo devkit's background
-interpolation, so the map becomes dense the way the benchmark makes submitted maps dense.
+interpolation (:func:`depthseg.depth.devkit.fill_disparity`), so the map becomes dense the way the benchmark makes
+submitted maps dense (a run of rows without any match, which the devkit leaves empty, stays 0).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from depthseg.depth.devkit import fill_disparity
 from depthseg.depth.frame import Frame
 from depthseg.depth.source import DepthSource, Options, SourceSpec, option_suffix, parse_bool
 from depthseg.errors import DepthsegError
@@ -50,6 +53,7 @@ class SGBMParams:
         block_size: odd matching block size.
         p1_factor: P1 = p1_factor * channels * block_size^2 (penalty of a 1-px disparity change).
         p2_factor: P2 = p2_factor * channels * block_size^2 (penalty of a larger change).
+        pre_filter_cap: clip of the x-derivative prefilter (OpenCV's preFilterCap; 0 = OpenCV's 15).
         uniqueness_ratio: percent by which the best cost must beat the second best.
         speckle_window_size: largest speckle (pixels) that the speckle filter removes; 0 disables it.
         speckle_range: largest disparity variation within a connected component, pixels.
@@ -63,6 +67,7 @@ class SGBMParams:
     block_size: int = 3
     p1_factor: int = 4
     p2_factor: int = 32
+    pre_filter_cap: int = 63
     uniqueness_ratio: int = 10
     speckle_window_size: int = 100
     speckle_range: int = 32
@@ -78,6 +83,8 @@ class SGBMParams:
             raise DepthsegError(f"sgbm: block_size must be odd and positive, got {self.block_size}")
         if self.mode not in MODES:
             raise DepthsegError(f"sgbm: mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if not 0 <= self.pre_filter_cap <= 63:
+            raise DepthsegError(f"sgbm: pre_filter_cap must be in 0..63, got {self.pre_filter_cap}")
         if self.fill not in FILLS:
             raise DepthsegError(f"sgbm: fill must be one of {', '.join(FILLS)}, got {self.fill!r}")
 
@@ -88,6 +95,7 @@ class SGBMParams:
         return cv2.StereoSGBM_create(
             minDisparity=0, numDisparities=self.num_disparities, blockSize=self.block_size,
             P1=self.p1_factor * area, P2=self.p2_factor * area, disp12MaxDiff=self.disp12_max_diff,
+            preFilterCap=self.pre_filter_cap,
             uniquenessRatio=self.uniqueness_ratio, speckleWindowSize=self.speckle_window_size,
             speckleRange=self.speckle_range, mode=MODES[self.mode])
 
@@ -116,42 +124,11 @@ def compute_disparity(left: np.ndarray, right: np.ndarray, params: SGBMParams = 
     disp = raw.astype(np.float32) / np.float32(16.0)
     disp[raw <= 0] = 0.0
     if params.fill == "background":
-        disp = fill_background(disp)
+        disp = fill_disparity(disp)
     return disp
 
 
-def _fill_along_rows(disp: np.ndarray) -> np.ndarray:
-    """Each row's gaps take the smaller of the two bordering valid values; row ends extend the nearest one."""
-    W = disp.shape[1]
-    valid = disp > 0
-    cols = np.arange(W, dtype=np.int32)
-    left_idx = np.maximum.accumulate(np.where(valid, cols, -1), axis=1)  # last valid column at or before x
-    right_idx = np.minimum.accumulate(np.where(valid, cols, W)[:, ::-1], axis=1)[:, ::-1]  # first at or after
-    left_val = np.take_along_axis(disp, np.maximum(left_idx, 0), axis=1)
-    right_val = np.take_along_axis(disp, np.minimum(right_idx, W - 1), axis=1)
-    left_val[left_idx < 0] = np.inf
-    right_val[right_idx >= W] = np.inf
-    filled = np.minimum(left_val, right_val)
-    filled[~np.isfinite(filled)] = 0  # rows without any valid pixel
-    return np.where(valid, disp, filled).astype(np.float32, copy=False)
-
-
-def fill_background(disp: np.ndarray) -> np.ndarray:
-    """KITTI stereo devkit's ``interpolateBackground``, vectorised.
-
-    Within a row a gap takes the smaller (farther) of its two bordering valid disparities, a gap at a row end
-    the nearest valid one; rows with no valid pixel are then filled the same way along columns.
-
-    Args:
-        disp: ``[H, W] float32`` disparity, 0 = invalid.
-
-    Returns:
-        ``[H, W] float32``, dense unless the map had no valid pixel at all.
-    """
-    out = _fill_along_rows(disp)
-    if not (out > 0).all():
-        out = _fill_along_rows(out.T).T.copy()
-    return out
+fill_background = fill_disparity  # the old name of the stereo devkit's fill (depthseg.depth.devkit)
 
 
 class SGBMSource(DepthSource):
