@@ -1,6 +1,7 @@
 """Milliseconds a frame of the depth sources on the real KITTI 2015 pair 000046_10 (1242x375).
 
-Prints SGBM (3-way and full 8-path modes, and their ratio) beside the 200 ms target and, when
+Prints SGBM (3-way and full 8-path modes, and their ratio) beside the 200 ms target, with D1-all (KITTI stereo
+devkit's way and with holes as outliers; preFilterCap 15 and 63) and, when
 ``depthseg.depth.ipbasic`` is importable, IP-Basic fill_in_fast / fill_in_multiscale beside the original's
 17.9 / 58.3 ms. Run from the repository root: ``python bench/bench_depth_sources.py [--repeats N] [--threads T]``.
 """
@@ -19,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from depthseg.depth.metrics import d1_all  # noqa: E402
+from depthseg.depth.devkit import d1_all, fill_disparity  # noqa: E402
 from depthseg.depth.stereo import SGBMParams, compute_disparity  # noqa: E402
 from depthseg.geometry.projection import project_velodyne  # noqa: E402
 from depthseg.io.calibration import read_raw_calib  # noqa: E402
@@ -72,12 +73,15 @@ def main() -> int:
         p = SGBMParams(mode=mode)
         fn = lambda p=p: compute_disparity(left, right, p)  # noqa: E731
         ms[mode] = median_ms(fn, args.repeats)
-        d1 = d1_all(compute_disparity(left, right, p), gt)
-        d1f = d1_all(compute_disparity(left, right, SGBMParams(mode=mode, fill="background")), gt)
+        disp = compute_disparity(left, right, p)
         verdict = "meets" if ms[mode] <= TARGET_MS else "misses"
         print(f"sgbm mode={mode:<5} {ms[mode]:7.1f} ms wall, {CPU_MS[id(fn)]:6.1f} ms CPU "
-              f"(target {TARGET_MS:.0f} ms: {verdict})  "
-              f"D1-all {100 * d1:.2f} % (holes bad), {100 * d1f:.2f} % with fill=background")
+              f"(target {TARGET_MS:.0f} ms: {verdict})  D1-all {100 * d1_all(fill_disparity(disp), gt):.2f} % "
+              f"the stereo devkit's way (holes filled), {100 * d1_all(disp, gt):.2f} % with holes as outliers")
+        for cap in (0, 63):  # OpenCV's default (0, i.e. 15) and the KITTI OCV-SGBM entry's 63 (the shipped value)
+            d = compute_disparity(left, right, SGBMParams(mode=mode, pre_filter_cap=cap))
+            print(f"    preFilterCap={cap:<2}: D1-all {100 * d1_all(fill_disparity(d), gt):.2f} % devkit way, "
+                  f"{100 * d1_all(d, gt):.2f} % holes as outliers, {100 * (d > 0).mean():.1f} % of pixels matched")
     print(f"full 8-path / 3-way wall-time ratio: {ms['hh'] / ms['3way']:.2f}x")
     filled = median_ms(lambda: compute_disparity(left, right, SGBMParams(fill="background")), args.repeats)
     print(f"sgbm mode=3way fill=background {filled:.1f} ms")

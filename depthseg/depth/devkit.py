@@ -67,6 +67,8 @@ def _interpolate_background(x: torch.Tensor) -> torch.Tensor:
     """The devkits' ``interpolateBackground`` on ``[..., H, W]`` (value <= 0 or not finite = empty)."""
     H, W = x.shape[-2:]
     known = _known(x)
+    if bool(known.all()):
+        return x.clone()  # nothing to fill (a dense network output)
     # 1. rows: interior gaps take the smaller bordering value, row ends the nearest value
     left, right = _nearest_known(known, -1)
     lv = x.gather(-1, left.clamp(min=0))
@@ -74,14 +76,14 @@ def _interpolate_background(x: torch.Tensor) -> torch.Tensor:
     has_l, has_r = left >= 0, right < W
     gap = torch.where(has_l & has_r, torch.minimum(lv, rv), torch.where(has_l, lv, torch.where(has_r, rv, 0)))
     rows = torch.where(known, x, gap.to(x.dtype))
-    # 2. columns: only above the first and below the last estimate (interior column gaps stay empty)
-    known = rows > 0
-    up, down = _nearest_known(known, -2)
-    uv = rows.gather(-2, up.clamp(min=0))
-    dv = rows.gather(-2, down.clamp(max=H - 1))
-    has_u, has_d = up >= 0, down < H
-    ends = torch.where(has_u & ~has_d, uv, torch.where(has_d & ~has_u, dv, 0))
-    return torch.where(known, rows, ends.to(x.dtype))
+    # 2. columns: only above the first and below the last estimate (interior column gaps stay empty). After step 1
+    # a row is either all known or all empty, so this works on whole rows.
+    row_known = known.any(-1)  # [..., H]
+    up, down = _nearest_known(row_known, -1)
+    src = torch.where(up >= 0, torch.where(down < H, -1, up), torch.where(down < H, down, -1))  # row to copy, -1 = none
+    src = torch.where(row_known, torch.arange(H, device=x.device), src)
+    out = rows.gather(-2, src.clamp(min=0).unsqueeze(-1).expand(rows.shape))
+    return torch.where((src >= 0).unsqueeze(-1), out, 0).to(x.dtype)
 
 
 def _fill(x: ArrayT) -> ArrayT:

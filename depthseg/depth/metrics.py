@@ -103,9 +103,49 @@ def _work_dtype(device: torch.device) -> torch.dtype:
     return torch.float32 if device.type == "mps" else torch.float64  # MPS has no float64
 
 
-def _mean(x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
-    """Mean of ``x`` over the last two dims where ``m``; NaN where ``m`` is empty."""
-    return torch.where(m, x, 0).sum((-2, -1)) / m.sum((-2, -1)).to(x.dtype)
+# Per-pixel terms whose sums over an image's scored pixels give every metric (one reduction for all of them).
+_TERMS = ("valid", "scored", "unfilled", "own", "own_close", "log", "e2", "abs_e", "ie2", "abs_ie", "abs_rel",
+          "rel2", "e2_g", "d", "d2", "delta1", "delta2", "delta3")
+
+
+def _pixel_terms(pred: torch.Tensor, gt: torch.Tensor, c: Convention, holes: str) -> torch.Tensor:
+    """``[..., len(_TERMS), H * W]``: each pixel's contribution to the sums (0 where it is not scored)."""
+    out = torch.empty((*pred.shape[:-2], len(_TERMS), *pred.shape[-2:]), dtype=pred.dtype, device=pred.device)
+    col = dict(zip(_TERMS, out.unbind(-3), strict=True))
+    own = torch.isfinite(pred) & (pred > 0)  # the map's own estimates
+    valid = c.valid(gt)
+    if holes == "devkit":
+        filled = fill_depth(pred)
+        has = filled > 0
+        scored = valid
+        p = torch.where(has, filled, DEVKIT_INVALID_M)
+    else:
+        has, scored, p = own, valid & own, pred
+    g = torch.where(valid, gt, 1.0)
+    p = torch.where(scored, p, g)  # an unscored pixel has no error
+    err = torch.sub(p, g)
+    torch.abs(err, out=col["abs_e"])
+    torch.mul(err, err, out=col["e2"])
+    inv_err = p.reciprocal().sub_(g.reciprocal())
+    torch.mul(inv_err, inv_err, out=col["ie2"])
+    torch.abs(inv_err, out=col["abs_ie"])
+    torch.div(col["abs_e"], g, out=col["abs_rel"])
+    torch.mul(col["abs_rel"], col["abs_rel"], out=col["rel2"])
+    torch.div(col["e2"], g, out=col["e2_g"])
+    log_ok = scored & has  # the devkit's log of its -1 marker would be NaN: SILog leaves such pixels out
+    torch.where(log_ok, g.log() - torch.where(log_ok, p, 1.0).log(), torch.zeros((), dtype=p.dtype, device=p.device),
+                out=col["d"])
+    torch.mul(col["d"], col["d"], out=col["d2"])
+    ratio = torch.maximum(p / g, g / p)
+    own_p = torch.where(own, pred, 1.0)
+    own_ok = valid & own
+    good = scored & has  # a pixel without a value misses every delta
+    flags = {"valid": valid, "scored": scored, "unfilled": scored & ~has, "own": own_ok,
+             "own_close": own_ok & (torch.maximum(own_p / g, g / own_p) < 1.25), "log": log_ok,
+             "delta1": good & (ratio < 1.25), "delta2": good & (ratio < 1.25**2), "delta3": good & (ratio < 1.25**3)}
+    for name, f in flags.items():
+        col[name].copy_(f)
+    return out.flatten(-2)
 
 
 def depth_errors(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarray,
@@ -123,61 +163,49 @@ def depth_errors(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarray,
             (errors over the pixels with an estimate only).
 
     Returns:
-        ``{name: tensor}`` over the broadcast leading shape (``[B, 1]`` for ``[B, 1, H, W]`` inputs); the metrics
-        float64 (float32 on MPS), NaN where undefined; the ``n_*_px`` counts int64. On the inputs' device.
+        ``{name: tensor}`` over the broadcast leading shape (``[B, 1]`` for ``[B, 1, H, W]`` inputs, ``[B, R]`` with
+        ``[B, R, H, W]`` masks); the metrics float64 (float32 on MPS), NaN where undefined; the ``n_*_px`` counts
+        int64. On the inputs' device.
     """
     if holes not in HOLES:
         raise ValueError(f"unknown holes mode {holes!r}; valid: {', '.join(HOLES)}")
     c = convention_of(convention)
     pred = _as_tensor(pred)
-    gt = _as_tensor(gt).to(pred.device)
-    if pred.shape[-2:] != gt.shape[-2:]:
-        raise ValueError(f"pred {tuple(pred.shape)} and gt {tuple(gt.shape)} differ in size")
     dt = _work_dtype(pred.device)
     pred = pred.to(dt)
-    own = torch.isfinite(pred) & (pred > 0)  # the map's own estimates
-    own_p = torch.where(own, pred, 1.0)
-    gt = torch.nan_to_num(gt.to(dt), nan=0.0)
-    valid = c.valid(gt)
-    if mask is not None:
-        valid = valid & _as_tensor(mask).to(pred.device)
-    if holes == "devkit":
-        filled = fill_depth(pred)
-        has = filled > 0
-        p = torch.where(has, filled, DEVKIT_INVALID_M)
-        scored = valid
+    gt = torch.nan_to_num(_as_tensor(gt).to(pred.device, dt), nan=0.0)
+    if pred.shape[-2:] != gt.shape[-2:]:
+        raise ValueError(f"pred {tuple(pred.shape)} and gt {tuple(gt.shape)} differ in size")
+    pred, gt = torch.broadcast_tensors(pred, gt)
+    terms = _pixel_terms(pred, gt, c, holes)  # [..., K, HW]
+    if mask is None:
+        sums = terms.sum(-1)
     else:
-        has, p = own, own_p  # 1.0 where unscored keeps the arithmetic finite
-        scored = valid & own
-    g = torch.where(valid, gt, 1.0)
-    err = p - g
-    inv_err = 1.0 / p - 1.0 / g
-    ratio = torch.where(has, torch.maximum(p / g, g / p), math.inf)  # a pixel without a value misses
-    log_ok = scored & has
-    d = torch.where(log_ok, torch.log(g) - torch.log(torch.where(has, p, 1.0)), 0)
-    n_log = log_ok.sum((-2, -1)).to(dt)
-    mean_d = d.sum((-2, -1)) / n_log
-    silog = 100.0 * torch.sqrt(((d * d).sum((-2, -1)) / n_log - mean_d**2).clamp(min=0))
-    n_valid = valid.sum((-2, -1))
-    own_ok = valid & own
-    own_close = own_ok & (torch.maximum(own_p / g, g / own_p) < 1.25)
+        m = _as_tensor(mask).to(pred.device)
+        if m.shape[-2:] != pred.shape[-2:]:
+            raise ValueError(f"mask {tuple(m.shape)} and pred {tuple(pred.shape)} differ in size")
+        sums = torch.einsum("...p,...kp->...k", m.flatten(-2).to(dt), terms)
+    t = dict(zip(_TERMS, sums.unbind(-1), strict=True))
+    n = t["scored"]
+    mean_d = t["d"] / t["log"]
     out = {
-        "n_valid_px": n_valid,
-        "n_scored_px": scored.sum((-2, -1)),
-        "n_unfilled_px": (scored & ~has).sum((-2, -1)),
-        f"rmse_{c.length_unit}": torch.sqrt(_mean(err * err, scored)) * c.length_scale,
-        f"mae_{c.length_unit}": _mean(err.abs(), scored) * c.length_scale,
-        f"irmse_{c.inverse_unit}": torch.sqrt(_mean(inv_err * inv_err, scored)) * c.inverse_scale,
-        f"imae_{c.inverse_unit}": _mean(inv_err.abs(), scored) * c.inverse_scale,
-        "abs_rel": _mean(err.abs() / g, scored),
-        "sq_rel_devkit": _mean((err / g) ** 2, scored),
-        "sq_rel_eigen_m": _mean(err * err / g, scored),
-        "silog": silog,
-        "completeness": own_ok.sum((-2, -1)).to(dt) / n_valid,
-        "completeness_delta1": own_close.sum((-2, -1)).to(dt) / n_valid,
+        "n_valid_px": t["valid"].round().to(torch.int64),
+        "n_scored_px": n.round().to(torch.int64),
+        "n_unfilled_px": t["unfilled"].round().to(torch.int64),
+        f"rmse_{c.length_unit}": torch.sqrt(t["e2"] / n) * c.length_scale,
+        f"mae_{c.length_unit}": t["abs_e"] / n * c.length_scale,
+        f"irmse_{c.inverse_unit}": torch.sqrt(t["ie2"] / n) * c.inverse_scale,
+        f"imae_{c.inverse_unit}": t["abs_ie"] / n * c.inverse_scale,
+        "abs_rel": t["abs_rel"] / n,
+        "sq_rel_devkit": t["rel2"] / n,
+        "sq_rel_eigen_m": t["e2_g"] / n,
+        "silog": 100.0 * torch.sqrt((t["d2"] / t["log"] - mean_d**2).clamp(min=0)),
+        "delta1": t["delta1"] / n,
+        "delta2": t["delta2"] / n,
+        "delta3": t["delta3"] / n,
+        "completeness": t["own"] / t["valid"],
+        "completeness_delta1": t["own_close"] / t["valid"],
     }
-    for k in (1, 2, 3):
-        out[f"delta{k}"] = _mean((ratio < 1.25**k).to(dt), scored)
     return out
 
 

@@ -1,18 +1,21 @@
 """``sgbm``: OpenCV semi-global block matching on the rectified colour pair, converted to metric depth.
 
 Defaults follow the KITTI benchmark's "OCV-SGBM" entry: block size 3, P1 = 4 * bs^2, P2 = 32 * bs^2,
-128 disparities, preFilterCap 63, uniqueness ratio 10, speckle window 100 with range 32, disp12MaxDiff 1 (OpenCV's
-own default preFilterCap, 0, means 15 inside the matcher). Two deliberate choices:
+128 disparities, preFilterCap 63, uniqueness ratio 10, speckle window 100 with range 32, disp12MaxDiff 1. OpenCV's
+own default preFilterCap (0, which the matcher takes as 15) is slightly better on our data (000046_10, 3-way: D1-all
+4.2 % against 4.5 % the devkit's way; synthetic bench median 5.2 % against 5.3 %); ``pre_filter_cap=0`` selects it.
+Two deliberate choices:
 
 * **Grey input.** OpenCV sums the matching cost over channels, so on a 3-channel image the smoothness penalties
   must be multiplied by the channel count to mean the same thing (OpenCV's own suggestion is
   ``P1 = 8 * channels * bs^2``). We match on the grey image (one channel, P1 = 36, P2 = 288): on the real
   KITTI 2015 pair 000046_10 it is both better and faster than colour with P1 = 4 * 3 * bs^2
-  (3-way: D1-all 11.3 % vs 12.5 %, 60 vs 95 ms on 2 cores). ``colour=1`` selects colour, with
-  the penalties scaled by 3.
+  (3-way, D1-all the stereo devkit's way: 4.5 % vs 6.2 %; 60 vs 95 ms on 2 cores). ``colour=1`` selects colour,
+  with the penalties scaled by 3.
 * **3-way mode by default.** The benchmark entry used the full 8-path mode (``mode=hh``); on 2 cores it takes
-  about 300 to 400 ms a 1242x375 frame, above the 200 ms target, for at best a point less D1-all
-  (10.9 vs 11.3 % on 000046_10). The 3-way mode (``mode=3way``) takes about 60 ms and meets both targets.
+  about 300 to 400 ms a 1242x375 frame, above the 200 ms target, for about a point less D1-all
+  (3.5 vs 4.5 % on 000046_10, the devkit's way). The 3-way mode (``mode=3way``) takes about 60 ms and meets both
+  targets.
   ``mode=sgbm`` is OpenCV's 5-path single-pass mode.
 
 The left-right consistency check is OpenCV's own: ``disp12MaxDiff = 1`` drops pixels whose left and right
