@@ -70,3 +70,16 @@ def test_options_and_input_checks():
         DepthErrorMetric(metrics=("rmse_m",))  # KITTI gives rmse_mm
     with pytest.raises(ValueError, match="regions must be"):
         DepthErrorMetric(regions=("sky",))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_the_same_numbers_on_the_gpu():
+    pred, gt, lidar = _batch(2)
+    pred[0, :, 5:7] = 0  # holes for the devkit fill
+    cpu, gpu = DepthErrorMetric(), DepthErrorMetric().cuda()
+    cpu.update(pred, gt, sparse_lidar=lidar)
+    gpu.update(pred.cuda(), gt.cuda(), sparse_lidar=lidar.cuda())
+    a, b = cpu.compute(), gpu.compute()
+    for k in a:
+        assert b[k].device.type == "cuda"
+        assert a[k].item() == pytest.approx(b[k].item(), rel=1e-9, nan_ok=True)
