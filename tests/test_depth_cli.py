@@ -431,3 +431,10 @@ def test_a_lidar_only_source_does_not_read_the_right_image(tmp_path, capsys):
     capsys.readouterr()
     assert main(["depth", "--data", str(layout.root), "--source", "sgbm?num_disparities=32"]) == 2
     assert "image_3/a.png: unreadable image" in capsys.readouterr().err
+
+
+def test_the_command_line_choices_are_the_evaluators():
+    from depthseg.cli import evaluate_depth as cli
+    from depthseg.depth import evaluate
+
+    assert cli.GT_KINDS == tuple(evaluate.GT_FOLDERS) and cli.CROPS == evaluate.CROPS

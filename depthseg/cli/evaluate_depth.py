@@ -20,21 +20,15 @@ import argparse
 from pathlib import Path
 
 from depthseg.data.layout import SPLITS, DatasetLayout
-from depthseg.depth.devkit import kitti_crop
-from depthseg.depth.evaluate import (
-    CROPS,
-    GT_FOLDERS,
-    check_sources,
-    evaluate_depth,
-    format_table,
-    gt_path,
-    to_json,
-)
 from depthseg.depth.generate import dataset_frames
 from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_json, atomic_write_text
 from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_rgb
+
+# depthseg.depth.evaluate's GT_FOLDERS and CROPS, spelt out so that building the parser does not import torch
+GT_KINDS = ("groundtruth", "dense")
+CROPS = ("none", "kitti")
 
 HELP = "score depth maps against ground truth: table, metrics.json, figures"
 
@@ -43,7 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder written by match-raw")
     p.add_argument("--source", action="append", required=True,
                    help="a folder name under DATA/depth/ or the source spec that wrote it (repeat for several)")
-    p.add_argument("--gt", choices=tuple(GT_FOLDERS), default="groundtruth",
+    p.add_argument("--gt", choices=GT_KINDS, default="groundtruth",
                    help="groundtruth: KITTI semi-dense lidar ground truth (default); dense: full-frame maps")
     p.add_argument("--split", choices=("all", *SPLITS), default="val", help="frames to score (default val)")
     p.add_argument("--crop", choices=CROPS, default="none",
@@ -70,7 +64,9 @@ def resolve_source_name(layout: DatasetLayout, text: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from depthseg.depth.figures import depth_figure  # matplotlib only when this command runs
+    from depthseg.depth.devkit import kitti_crop  # torch (and matplotlib) only when this command runs
+    from depthseg.depth.evaluate import check_sources, evaluate_depth, format_table, gt_path, to_json
+    from depthseg.depth.figures import depth_figure
 
     layout = DatasetLayout(args.data)
     suffix = "-crop_kitti" if args.crop == "kitti" else ""

@@ -41,6 +41,7 @@ from depthseg.depth.devkit import d1_counts, fill_disparity, kitti_crop
 from depthseg.depth.metrics import KITTI, SCADC, depth_errors
 from depthseg.depth.regions import REGIONS, stacked_region_masks
 from depthseg.errors import DepthsegError, require_file
+from depthseg.geometry.disparity import depth_to_disparity
 from depthseg.io.depth_png import read_depth_png
 
 # Kinds of ground truth and where a dataset keeps them (see depthseg.data.layout).
@@ -96,14 +97,7 @@ def check_sources(layout: DatasetLayout, names: Sequence[str]) -> None:
                                 f"(have: {', '.join(have) or 'none'}; run `depthseg depth --source ...`)")
 
 
-def to_disparity(depth: torch.Tensor, focal: float, baseline: float) -> torch.Tensor:
-    """``d = f * B / z``, 0 where the depth is unknown (tensor version of depthseg.geometry.disparity)."""
-    ok = torch.isfinite(depth) & (depth > 0)
-    return torch.where(ok, focal * baseline / torch.where(ok, depth, 1.0), 0.0)
-
-
-def frame_metrics(pred: np.ndarray | torch.Tensor, gt: np.ndarray | torch.Tensor,
-                  sparse_lidar: np.ndarray | torch.Tensor, focal: float,
+def frame_metrics(pred: np.ndarray, gt: np.ndarray, sparse_lidar: np.ndarray, focal: float,
                   baseline: float) -> dict[str, dict[str, dict[str, float]]]:
     """All metrics of one map: ``{table: {region: {metric: value}}}`` (tables of :data:`TABLES`).
 
@@ -120,7 +114,8 @@ def frame_metrics(pred: np.ndarray | torch.Tensor, gt: np.ndarray | torch.Tensor
     p = torch.as_tensor(pred, dtype=torch.float64)
     g = torch.as_tensor(gt, dtype=torch.float64)
     masks = stacked_region_masks(torch.as_tensor(sparse_lidar))  # [R, H, W]
-    disp, gt_disp = to_disparity(p, focal, baseline), to_disparity(g, focal, baseline)
+    disp = torch.from_numpy(depth_to_disparity(pred, focal, baseline)).double()
+    gt_disp = torch.from_numpy(depth_to_disparity(gt, focal, baseline)).double()
     gt_disp = torch.where(KITTI.valid(g), gt_disp, 0.0)
     tables = {
         "kitti": (depth_errors(p, g, masks, KITTI, "devkit"), d1_counts(fill_disparity(disp), gt_disp, masks)),

@@ -33,7 +33,6 @@ from typing import Any
 import cv2
 import numpy as np
 
-from depthseg.depth.devkit import fill_disparity
 from depthseg.depth.frame import Frame
 from depthseg.depth.source import DepthSource, Options, SourceSpec, option_suffix, parse_bool
 from depthseg.errors import DepthsegError
@@ -127,11 +126,16 @@ def compute_disparity(left: np.ndarray, right: np.ndarray, params: SGBMParams = 
     disp = raw.astype(np.float32) / np.float32(16.0)
     disp[raw <= 0] = 0.0
     if params.fill == "background":
-        disp = fill_disparity(disp)
+        disp = fill_background(disp)
     return disp
 
 
-fill_background = fill_disparity  # the old name of the stereo devkit's fill (depthseg.depth.devkit)
+def fill_background(disp: np.ndarray) -> np.ndarray:
+    """The KITTI stereo devkit's hole filling, :func:`depthseg.depth.devkit.fill_disparity` (imported here only
+    when a map is filled: it needs torch, which ``depthseg depth`` workers otherwise never load)."""
+    from depthseg.depth.devkit import fill_disparity
+
+    return fill_disparity(disp)
 
 
 class SGBMSource(DepthSource):
