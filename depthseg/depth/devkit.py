@@ -33,6 +33,8 @@ the hole fills also take numpy arrays and then return numpy arrays.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TypeVar
 
 import numpy as np
@@ -86,10 +88,24 @@ def _interpolate_background(x: torch.Tensor) -> torch.Tensor:
     return torch.where((src >= 0).unsqueeze(-1), out, 0).to(x.dtype)
 
 
+@contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Run torch single-threaded inside the block, then restore the thread count. One frame's elementwise work on the
+    CPU gains nothing from threads and on a shared machine loses a lot (a 1242x375 fill on 2 busy cores: 26 ms with
+    one thread, 316 ms with two)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def _fill(x: ArrayT) -> ArrayT:
-    if isinstance(x, np.ndarray):
+    if isinstance(x, np.ndarray):  # a single map on the CPU (the sgbm source's fill=background)
         t = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
-        return _interpolate_background(t).numpy()
+        with one_torch_thread():
+            return _interpolate_background(t).numpy()
     if not torch.is_floating_point(x):
         x = x.float()
     return _interpolate_background(x)

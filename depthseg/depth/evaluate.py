@@ -37,7 +37,7 @@ import torch
 from tqdm import tqdm
 
 from depthseg.data.layout import DatasetLayout
-from depthseg.depth.devkit import d1_counts, fill_disparity, kitti_crop
+from depthseg.depth.devkit import d1_counts, fill_disparity, kitti_crop, one_torch_thread
 from depthseg.depth.metrics import KITTI, SCADC, depth_errors
 from depthseg.depth.regions import REGIONS, stacked_region_masks
 from depthseg.errors import DepthsegError, require_file
@@ -159,6 +159,30 @@ def mean_over_frames(per_frame: Mapping[str, Mapping[str, float]], frames: Seque
     return out
 
 
+def _frame_results(layout: DatasetLayout, sources: Sequence[str], gt: str, fid: str,
+                   crop: str) -> dict[str, dict[str, dict[str, dict[str, float]]]]:
+    """:func:`frame_metrics` of every source on one frame (maps read, checked and cropped here)."""
+    out = {}
+    g = read_depth_png(require_file(gt_path(layout, gt, fid), f"{gt} ground truth"))
+    lidar = read_depth_png(require_file(layout.velodyne_raw(fid), "velodyne_raw (defines the regions)"))
+    focal, baseline = frame_calib(layout, fid)
+    full = g.shape
+    if crop == "kitti":
+        try:
+            g, lidar = kitti_crop(g), kitti_crop(lidar)
+        except DepthsegError as e:
+            raise DepthsegError(f"{gt_path(layout, gt, fid)}: {e}") from None
+    for s in sources:
+        p = read_depth_png(require_file(layout.depth(s, fid), f"depth map of source {s!r}"))
+        if crop == "kitti" and p.shape == full:
+            p = kitti_crop(p)  # a full-frame map; one already cropped to 1216x352 is taken as it is
+        if p.shape != g.shape:
+            raise DepthsegError(f"{layout.depth(s, fid)}: shape {p.shape} differs from the ground truth's "
+                                f"{g.shape}")
+        out[s] = frame_metrics(p, g, lidar, focal, baseline)
+    return out
+
+
 def evaluate_depth(layout: DatasetLayout, sources: Sequence[str], frame_ids: Sequence[str], gt: str = "groundtruth",
                    progress: bool = True, crop: str = "none") -> dict[str, Any]:
     """Evaluate the maps ``OUT/depth/<source>/<id>.png`` of each source on the given frames.
@@ -185,24 +209,11 @@ def evaluate_depth(layout: DatasetLayout, sources: Sequence[str], frame_ids: Seq
         folder = gt_path(layout, gt, "x").parent
         raise DepthsegError(f"{folder}: none of the {len(without_gt)} frames has {GT_TITLES[gt]}")
     per: dict[str, dict[str, Any]] = {s: {} for s in sources}
-    for fid in tqdm(frame_ids, desc="evaluate-depth", unit="frame", disable=None if progress else True):
-        g = read_depth_png(require_file(gt_path(layout, gt, fid), f"{gt} ground truth"))
-        lidar = read_depth_png(require_file(layout.velodyne_raw(fid), "velodyne_raw (defines the regions)"))
-        focal, baseline = frame_calib(layout, fid)
-        full = g.shape
-        if crop == "kitti":
-            try:
-                g, lidar = kitti_crop(g), kitti_crop(lidar)
-            except DepthsegError as e:
-                raise DepthsegError(f"{gt_path(layout, gt, fid)}: {e}") from None
-        for s in sources:
-            p = read_depth_png(require_file(layout.depth(s, fid), f"depth map of source {s!r}"))
-            if crop == "kitti" and p.shape == full:
-                p = kitti_crop(p)  # a full-frame map; one already cropped to 1216x352 is taken as it is
-            if p.shape != g.shape:
-                raise DepthsegError(f"{layout.depth(s, fid)}: shape {p.shape} differs from the ground truth's "
-                                    f"{g.shape}")
-            per[s][fid] = frame_metrics(p, g, lidar, focal, baseline)
+    # one thread: a frame's three tables took 4.7x the CPU time with two threads on 2 busy cores
+    with one_torch_thread():
+        for fid in tqdm(frame_ids, desc="evaluate-depth", unit="frame", disable=None if progress else True):
+            for s, metrics in _frame_results(layout, sources, gt, fid, crop).items():
+                per[s][fid] = metrics
     frame_sets: dict[str, dict[str, Any]] = {}
     means: dict[str, dict[str, dict[str, Any]]] = {s: {} for s in sources}
     for table in TABLES:
