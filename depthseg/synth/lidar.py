@@ -91,8 +91,10 @@ def homogeneous_pixels(scan: np.ndarray, calib: CameraCalib, camera: int) -> np.
     Velodyne adds ``M[:, :3] @ o``)."""
     M = calib.velo_to_image(camera)
     out = np.empty((scan.shape[0], 4), dtype=np.float32)
-    out[:, :3] = scan[:, :3] @ M[:, :3].T.astype(np.float32)
-    out[:, :3] += M[:, 3].astype(np.float32)
+    M = M.astype(np.float32)
+    x, y, z = scan[:, 0], scan[:, 1], scan[:, 2]
+    for i in range(3):  # elementwise rather than a BLAS product: no thread start-up for a 3x3 matrix
+        out[:, i] = x * M[i, 0] + y * M[i, 1] + z * M[i, 2] + M[i, 3]
     out[:, 3] = scan[:, 0]
     return out
 

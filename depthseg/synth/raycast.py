@@ -18,6 +18,7 @@ from depthseg.synth.scene import BOX, CYLINDER, SPHERE, Primitives
 
 NEAR = 0.05  # metres: hits closer than this to the origin are ignored
 _CORNER_BITS = ((np.arange(8)[:, None] >> np.arange(3)[None, :]) & 1).astype(bool)  # [8, 3]: which corner takes hi
+_EDGES = np.array([(i, i | 1 << j) for i in range(8) for j in range(3) if not i >> j & 1])  # [12, 2]
 FACE_NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float32)
 
 
@@ -35,10 +36,17 @@ class RayGrid:
             self.inv = (1.0 / self.d).astype(np.float32)
         self.dxy2 = self.d[0] ** 2 + self.d[1] ** 2
         self.d2 = self.dxy2 + self.d[2] ** 2
+        # flat views for gathering by ray index
+        self.d_flat = self.d.reshape(3, -1)
+        self.inv_flat = self.inv.reshape(3, -1)
+        self.dxy2_flat = self.dxy2.reshape(-1)
+        self.d2_flat = self.d2.reshape(-1)
         self.shape = self.d.shape[1:]
 
-    def window(self, lo: np.ndarray, hi: np.ndarray) -> tuple[slice, slice] | None:
-        """Grid window ``(rows, cols)`` that may hit the box ``[lo, hi]`` (relative to the origin), or None."""
+    def windows(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """``[N, 4] int64`` grid windows ``(r0, r1, c0, c1)`` (rows ``r0:r1``, columns ``c0:c1``) that may hit
+        the boxes ``[lo, hi]`` (``[N, 3]`` each, relative to the origin); empty (``r0 >= r1`` or ``c0 >= c1``)
+        where a box cannot be hit."""
         raise NotImplementedError
 
 
@@ -54,20 +62,25 @@ class CameraGrid(RayGrid):
         super().__init__(rays)
         self.M3 = M3
 
-    def window(self, lo, hi):
-        ph = self.M3 @ np.where(_CORNER_BITS, hi, lo).T
+    def windows(self, lo, hi):
+        # the part of each box in front of the image plane z = NEAR: its corners there, and where its edges
+        # cross that plane (projection is linear in homogeneous pixels, so edge points interpolate)
+        ph = np.where(_CORNER_BITS[None], hi[:, None, :], lo[:, None, :]) @ self.M3.T  # [N, 8, 3]
+        a, b = ph[:, _EDGES[:, 0]], ph[:, _EDGES[:, 1]]  # [N, 12, 3]
+        za, zb = a[..., 2:], b[..., 2:]
+        crossing = (za > NEAR) != (zb > NEAR)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cut = a + (NEAR - za) / np.where(crossing, zb - za, 1.0) * (b - a)
+        points = np.concatenate([ph, cut], axis=1)  # [N, 20, 3]
+        ok = np.concatenate([ph[..., 2] > NEAR, crossing[..., 0]], axis=1)
+        z = np.where(ok, np.maximum(points[..., 2], NEAR), 1.0)
+        u, v = points[..., 0] / z - 1.0, points[..., 1] / z - 1.0
         height, width = self.shape
-        z = ph[2]
-        if z.max() <= NEAR:
-            return None
-        if z.min() <= NEAR:
-            return slice(0, height), slice(0, width)
-        u, v = ph[0] / z - 1.0, ph[1] / z - 1.0
-        c0, c1 = max(int(np.floor(u.min())) - 1, 0), min(int(np.ceil(u.max())) + 2, width)
-        r0, r1 = max(int(np.floor(v.min())) - 1, 0), min(int(np.ceil(v.max())) + 2, height)
-        if c0 >= c1 or r0 >= r1:
-            return None
-        return slice(r0, r1), slice(c0, c1)
+        c0 = np.clip(np.floor(np.where(ok, u, np.inf).min(axis=1)) - 1, 0, width)
+        c1 = np.clip(np.ceil(np.where(ok, u, -np.inf).max(axis=1)) + 2, 0, width)
+        r0 = np.clip(np.floor(np.where(ok, v, np.inf).min(axis=1)) - 1, 0, height)
+        r1 = np.clip(np.ceil(np.where(ok, v, -np.inf).max(axis=1)) + 2, 0, height)
+        return np.stack([r0, r1, c0, c1], axis=1).astype(np.int64)
 
 
 class SphericalGrid(RayGrid):
@@ -86,25 +99,23 @@ class SphericalGrid(RayGrid):
         self._neg_el = -self.elevation  # increasing, for searchsorted
         self._margin = 1e-6
 
-    def window(self, lo, hi):
-        if hi[0] <= 0:
-            return None
-        x0 = max(lo[0], 1e-3)
-        xs, ys = np.array([x0, hi[0], x0, hi[0]]), np.array([lo[1], lo[1], hi[1], hi[1]])
+    def windows(self, lo, hi):
+        x0 = np.maximum(lo[:, 0], 1e-3)
+        xs = np.stack([x0, hi[:, 0], x0, hi[:, 0]], axis=1)
+        ys = np.stack([lo[:, 1], lo[:, 1], hi[:, 1], hi[:, 1]], axis=1)
         az = np.arctan2(ys, xs)
-        near_x = 0.0 if lo[0] <= 0 <= hi[0] else min(abs(lo[0]), abs(hi[0]))
-        near_y = 0.0 if lo[1] <= 0 <= hi[1] else min(abs(lo[1]), abs(hi[1]))
-        rho_min, rho_max = np.hypot(near_x, near_y), float(np.hypot(xs, ys).max())
-        el_hi = np.arctan2(hi[2], rho_min if hi[2] > 0 else rho_max)
-        el_lo = np.arctan2(lo[2], rho_min if lo[2] < 0 else rho_max)
+        near_x = np.where((lo[:, 0] <= 0) & (0 <= hi[:, 0]), 0.0, np.minimum(np.abs(lo[:, 0]), np.abs(hi[:, 0])))
+        near_y = np.where((lo[:, 1] <= 0) & (0 <= hi[:, 1]), 0.0, np.minimum(np.abs(lo[:, 1]), np.abs(hi[:, 1])))
+        rho_min, rho_max = np.hypot(near_x, near_y), np.hypot(xs, ys).max(axis=1)
+        el_hi = np.arctan2(hi[:, 2], np.where(hi[:, 2] > 0, rho_min, rho_max))
+        el_lo = np.arctan2(lo[:, 2], np.where(lo[:, 2] < 0, rho_min, rho_max))
         m = self._margin
-        c0 = int(np.searchsorted(self.azimuth, az.min() - m))
-        c1 = int(np.searchsorted(self.azimuth, az.max() + m, side="right"))
-        r0 = int(np.searchsorted(self._neg_el, -el_hi - m))
-        r1 = int(np.searchsorted(self._neg_el, -el_lo + m, side="right"))
-        if c0 >= c1 or r0 >= r1:
-            return None
-        return slice(r0, r1), slice(c0, c1)
+        c0 = np.searchsorted(self.azimuth, az.min(axis=1) - m)
+        c1 = np.searchsorted(self.azimuth, az.max(axis=1) + m, side="right")
+        r0 = np.searchsorted(self._neg_el, -el_hi - m)
+        r1 = np.searchsorted(self._neg_el, -el_lo + m, side="right")
+        c1[hi[:, 0] <= 0] = 0
+        return np.stack([r0, r1, c0, c1], axis=1).astype(np.int64)
 
 
 @dataclass
@@ -122,19 +133,90 @@ class Hits:
     face: np.ndarray
 
 
-def _update(hits: Hits, win, t: np.ndarray, k: int, face) -> np.ndarray:
-    tb = hits.t[win]
-    m = t < tb
-    tb[m] = t[m]
-    hits.pid[win][m] = k
-    fb = hits.face[win]
-    fb[m] = face if np.isscalar(face) else face[m]
-    return m
+def _window_pairs(wins: np.ndarray, ks: np.ndarray, width: int):
+    """Every (ray, primitive) pair of the primitives ``ks``' windows, grouped by primitive.
+
+    Returns:
+        ``(flat ray index [P], primitive index [P], expand)``, where ``expand(values)`` turns ``[N]`` values of
+        every primitive into ``[P] float32`` values of the pairs.
+    """
+    r0, r1, c0, c1 = wins[ks].T
+    cols = c1 - c0
+    sizes = (r1 - r0) * cols
+    off = np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    cols = np.repeat(cols, sizes)
+    pix = (np.repeat(r0, sizes) + off // cols) * width + np.repeat(c0, sizes) + off % cols
+
+    def expand(values: np.ndarray) -> np.ndarray:
+        return np.repeat(values[ks].astype(np.float32), sizes)
+
+    return pix, np.repeat(ks, sizes), expand
+
+
+def _boxes(grid: RayGrid, pix, expand, lo, hi):
+    """Slab test of rays against boxes ``[lo, hi]`` (relative to the origin): ``(ok, t, face)`` of the pairs."""
+    tfar = tnear = None
+    for axis in range(3):
+        inv = grid.inv_flat[axis][pix]
+        a, b = expand(lo[:, axis]) * inv, expand(hi[:, axis]) * inv
+        near, far = np.minimum(a, b), np.maximum(a, b)
+        if axis == 0:
+            tnear, tfar, face = near, far, np.zeros(near.shape, np.int8)
+        else:
+            np.minimum(tfar, far, out=tfar)
+            face[near > tnear] = 2 * axis  # NaN (a ray in a face's plane) is never greater
+            np.maximum(tnear, near, out=tnear)
+    ok = np.flatnonzero((tnear <= tfar) & (tnear > NEAR))
+    face = face[ok]
+    d = grid.d_flat.reshape(-1)[face.astype(np.int64) // 2 * grid.d_flat.shape[1] + pix[ok]]
+    face += d > 0
+    return ok, tnear[ok], face
+
+
+def _cylinders(grid: RayGrid, pix, kp, rel, z_origin):
+    """Vertical cylinders (side, and the top cap where it lies below the origin): ``(t, face)`` per pair."""
+    cx, cy, r = rel[kp, 0], rel[kp, 1], rel[kp, 2]
+    z0, z1 = rel[kp, 3] - z_origin, rel[kp, 4] - z_origin
+    dx, dy, dz = grid.d_flat[0][pix], grid.d_flat[1][pix], grid.d_flat[2][pix]
+    c = (cx * cx + cy * cy - r * r)
+    a = grid.dxy2_flat[pix]
+    b = (-2.0 * cx).astype(np.float32) * dx + (-2.0 * cy).astype(np.float32) * dy
+    disc = b * b - (4.0 * c).astype(np.float32) * a
+    t = (-b - np.sqrt(disc)) / (2.0 * a)
+    z = t * dz
+    t = np.where((disc >= 0) & (t > NEAR) & (z >= z0) & (z <= z1), t, np.float32(np.inf))
+    face = np.full(t.shape, 6, np.int8)
+    cap = np.flatnonzero(z1 < 0)  # the top cap, seen from above
+    if cap.size:
+        tc = z1[cap].astype(np.float32) * grid.inv_flat[2][pix[cap]]
+        inside = (tc * dx[cap] - cx[cap]) ** 2 + (tc * dy[cap] - cy[cap]) ** 2 <= r[cap] * r[cap]
+        tc = np.where(inside & (tc > NEAR), tc, np.float32(np.inf))
+        better = tc < t[cap]
+        t[cap[better]] = tc[better]
+        face[cap[better]] = 4
+    ok = np.flatnonzero(np.isfinite(t))
+    return ok, t[ok], face[ok]
+
+
+def _spheres(grid: RayGrid, pix, kp, rel, z_origin):
+    """Spheres: ``(t, face)`` per pair."""
+    cx, cy, cz, r = rel[kp, 0], rel[kp, 1], rel[kp, 2] - z_origin, rel[kp, 3]
+    c = cx * cx + cy * cy + cz * cz - r * r
+    b = ((-2.0 * cx).astype(np.float32) * grid.d_flat[0][pix] + (-2.0 * cy).astype(np.float32) * grid.d_flat[1][pix]
+         + (-2.0 * cz).astype(np.float32) * grid.d_flat[2][pix])
+    a = grid.d2_flat[pix]
+    disc = b * b - (4.0 * c).astype(np.float32) * a
+    t = (-b - np.sqrt(disc)) / (2.0 * a)
+    ok = np.flatnonzero((disc >= 0) & (t > NEAR))
+    return ok, t[ok], np.full(ok.shape, 7, np.int8)
 
 
 def cast(grid: RayGrid, origin: np.ndarray, prims: Primitives, params: np.ndarray, road_half: float,
          max_t: float = np.inf) -> Hits:
     """Cast every ray of ``grid`` from ``origin`` against the ground plane (z = 0) and the primitives.
+
+    All (ray, primitive) pairs of the primitives' windows are tested at once, kind by kind, and the nearest
+    hit of each ray is kept (ties between primitives go to the later one, the ground plane wins ties).
 
     Args:
         grid: the rays.
@@ -149,86 +231,55 @@ def cast(grid: RayGrid, origin: np.ndarray, prims: Primitives, params: np.ndarra
     """
     n = len(prims)
     height, width = grid.shape
-    hits = Hits(np.full(grid.shape, np.inf, dtype=np.float32), np.full(grid.shape, -1, dtype=np.int32),
-                np.zeros(grid.shape, dtype=np.int8))
-    dx, dy, dz = grid.d
     # the ground plane
     with np.errstate(divide="ignore", invalid="ignore"):
         tg = np.float32(-origin[2]) * grid.inv[2]
         tg[~(tg > NEAR)] = np.inf
-        yg = np.float32(origin[1]) + tg * dy
-    hits.t[:] = tg
-    hits.pid[np.isfinite(tg)] = n + 1
-    hits.pid[np.isfinite(tg) & (np.abs(yg) < road_half)] = n
-    hits.face[:] = 4
+        yg = np.float32(origin[1]) + tg * grid.d[1]
+    pid = np.full(grid.shape, -1, dtype=np.int32)
+    pid[np.isfinite(tg)] = n + 1
+    pid[np.isfinite(tg) & (np.abs(yg) < road_half)] = n
+    hits = Hits(tg, pid, np.full(grid.shape, 4, dtype=np.int8))
 
     lo, hi = prims.bounds(params)
     lo = lo - origin
     hi = hi - origin
-    # nearest point of each bound to the origin: skip what lies beyond max_t
-    near = np.linalg.norm(np.clip(0.0, lo, hi), axis=1)
     rel = params.copy()
     rel[:, :2] -= origin[:2]
-    for k in np.flatnonzero(near < max_t):
-        win = grid.window(lo[k], hi[k])
-        if win is None:
-            continue
-        kind = prims.kind[k]
-        wdx, wdy, wdz = dx[win], dy[win], dz[win]
-        if kind == BOX:
-            ix, iy, iz = grid.inv[0][win], grid.inv[1][win], grid.inv[2][win]
-            with np.errstate(invalid="ignore"):
-                a, b = np.float32(lo[k, 0]) * ix, np.float32(hi[k, 0]) * ix
-                tnx, tfar = np.minimum(a, b), np.maximum(a, b)
-                a, b = np.float32(lo[k, 1]) * iy, np.float32(hi[k, 1]) * iy
-                tny = np.minimum(a, b)
-                np.minimum(tfar, np.maximum(a, b), out=tfar)
-                a, b = np.float32(lo[k, 2]) * iz, np.float32(hi[k, 2]) * iz
-                tnz = np.minimum(a, b)
-                np.minimum(tfar, np.maximum(a, b), out=tfar)
-                tnear = np.maximum(np.maximum(tnx, tny), tnz)
-                ok = (tnear <= tfar) & (tnear > NEAR)
-            t = np.where(ok, tnear, np.float32(np.inf))
-            m = t < hits.t[win]
-            if not m.any():
+    # nearest point of each bound to the origin: skip what lies beyond max_t
+    near = np.linalg.norm(np.clip(0.0, lo, hi), axis=1)
+    wins = grid.windows(lo, hi)
+    todo = (near < max_t) & (wins[:, 0] < wins[:, 1]) & (wins[:, 2] < wins[:, 3])
+    # a ray from inside a cylinder's or sphere's footprint would see its inside: never the case in a street
+    c = rel[:, 0] ** 2 + rel[:, 1] ** 2 - rel[:, 2] ** 2
+    todo[prims.kind == CYLINDER] &= c[prims.kind == CYLINDER] > 0
+    c = rel[:, 0] ** 2 + rel[:, 1] ** 2 + (rel[:, 2] - origin[2]) ** 2 - rel[:, 3] ** 2
+    todo[prims.kind == SPHERE] &= c[prims.kind == SPHERE] > 0
+    found = []
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for kind in (BOX, CYLINDER, SPHERE):
+            ks = np.flatnonzero(todo & (prims.kind == kind))
+            if not ks.size:
                 continue
-            tm = tnear[m]
-            axis = np.where(tm == tnx[m], 0, np.where(tm == tny[m], 1, 2))
-            dpos = np.choose(axis, (wdx[m], wdy[m], wdz[m])) > 0
-            hits.t[win][m] = tm
-            hits.pid[win][m] = k
-            hits.face[win][m] = (2 * axis + dpos).astype(np.int8)
-        elif kind == CYLINDER:
-            cx, cy, r, z0, z1 = rel[k, 0], rel[k, 1], rel[k, 2], rel[k, 3] - origin[2], rel[k, 4] - origin[2]
-            c = cx * cx + cy * cy - r * r
-            if c <= 0:  # the origin is inside the cylinder's footprint
-                continue
-            a = grid.dxy2[win]
-            b = np.float32(-2.0 * cx) * wdx + np.float32(-2.0 * cy) * wdy
-            disc = b * b - np.float32(4.0 * c) * a
-            with np.errstate(invalid="ignore", divide="ignore"):
-                t = (-b - np.sqrt(disc)) / (2.0 * a)
-                z = t * wdz
-                t = np.where((disc >= 0) & (t > NEAR) & (z >= z0) & (z <= z1), t, np.float32(np.inf))
-            _update(hits, win, t, k, 6)
-            if z1 < 0:  # the top cap, seen from above
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    tc = np.float32(z1) * grid.inv[2][win]
-                    inside = (tc * wdx - cx) ** 2 + (tc * wdy - cy) ** 2 <= r * r
-                    tc = np.where(inside & (tc > NEAR), tc, np.float32(np.inf))
-                _update(hits, win, tc, k, 4)
-        elif kind == SPHERE:
-            cx, cy, cz, r = rel[k, 0], rel[k, 1], rel[k, 2] - origin[2], rel[k, 3]
-            c = cx * cx + cy * cy + cz * cz - r * r
-            if c <= 0:
-                continue
-            a = grid.d2[win]
-            b = np.float32(-2.0 * cx) * wdx + np.float32(-2.0 * cy) * wdy + np.float32(-2.0 * cz) * wdz
-            disc = b * b - np.float32(4.0 * c) * a
-            with np.errstate(invalid="ignore", divide="ignore"):
-                t = (-b - np.sqrt(disc)) / (2.0 * a)
-                t = np.where((disc >= 0) & (t > NEAR), t, np.float32(np.inf))
-            _update(hits, win, t, k, 7)
+            pix, kp, expand = _window_pairs(wins, ks, width)
+            if kind == BOX:
+                ok, t, face = _boxes(grid, pix, expand, lo, hi)
+            elif kind == CYLINDER:
+                ok, t, face = _cylinders(grid, pix, kp, rel, origin[2])
+            else:
+                ok, t, face = _spheres(grid, pix, kp, rel, origin[2])
+            found.append((pix[ok], kp[ok], t, face))
+    if found:
+        pix, kp, t, face = (np.concatenate(x) for x in zip(*found))
+        flat_t = hits.t.reshape(-1)
+        ground = flat_t[pix]
+        best = flat_t.copy()
+        np.minimum.at(best, pix, t)
+        win = (t == best[pix]) & (t < ground)
+        pix = pix[win]
+        flat_t[pix] = t[win]
+        hits.pid.reshape(-1)[pix] = kp[win]
+        hits.face.reshape(-1)[pix] = face[win]
     return hits
 
 
