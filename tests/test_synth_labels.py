@@ -20,7 +20,6 @@ from depthseg.synth.scene import (
     INSTANCE_CLASSES,
     ROAD,
     SIDEWALK,
-    SIDEWALK_HEIGHT,
     SKY,
     TERRAIN,
     TRUCK,
@@ -88,5 +87,5 @@ def test_look_alike_classes_differ_in_geometry_not_colour():
         assert diff < 30, (a, b, diff)  # on a 0..255 scale
     road_z, side_z = np.concatenate(heights[ROAD]), np.concatenate(heights[SIDEWALK])
     assert np.abs(np.median(road_z)) < 0.01
-    assert abs(np.median(side_z) - SIDEWALK_HEIGHT) < 0.02  # the raised sidewalk (its curb faces are lower)
+    assert abs(np.median(side_z) - scene.street.curb_height) < 0.02  # the raised sidewalk (its curb faces are lower)
     assert np.median(np.concatenate(heights[VEGETATION])) > 0.5 > np.abs(np.median(np.concatenate(heights[TERRAIN])))

@@ -84,8 +84,9 @@ def test_top_rows_get_no_lidar_and_lidar_matches_dense_depth(tiny_world):  # noq
         dense = read_depth_png(tiny_world / "dense_depth" / DRIVE / "image_02" / f"{path.stem}.png")
         m = sparse > 0
         err = np.abs(sparse[m] - dense[m])
-        # range noise of a few cm, plus pixels where a point's footprint straddles an edge
-        assert 0.003 < np.median(err) < 0.05
+        # range noise of a few cm, plus the depth change across a pixel (at 320x96 a pixel on the road a few
+        # metres ahead spans several cm of depth) and pixels where a point's footprint straddles an edge
+        assert 0.003 < np.median(err) < 0.1 and np.median(err / dense[m]) < 0.01
         assert np.mean(err < 0.02 * dense[m] + 0.1) > 0.9
 
 

@@ -11,7 +11,7 @@ import numpy as np
 from depthseg.geometry.projection import depth_map_from_pixels
 from depthseg.io.calibration import CameraCalib
 from depthseg.synth.raycast import SphericalGrid, cast
-from depthseg.synth.scene import ROAD_HALF, Scene
+from depthseg.synth.scene import Scene
 
 BEAMS = 64
 TOP_ELEVATION_DEG = 2.0
@@ -74,7 +74,7 @@ class Lidar:
         prims = scene.prims
         params = prims.at(time_s)
         origin = scene.velo_position(time_s, self.velo_height)
-        hits = cast(self.grid, origin, prims, params, ROAD_HALF, max_t=self.spec.max_range)
+        hits = cast(self.grid, origin, prims, params, scene.street.road_half, max_t=self.spec.max_range)
         hit = (hits.pid >= 0) & (hits.t <= self.spec.max_range)
         hit &= rng.random(hit.shape) >= self.spec.dropout
         r = hits.t[hit].astype(np.float64)

@@ -16,7 +16,7 @@ import numpy as np
 
 from depthseg.synth.raycast import CameraGrid, Hits, cast, hit_normals
 from depthseg.synth.rig import SensorRig
-from depthseg.synth.scene import ASPHALT, GRASS, INSTANCE_CLASSES, ROAD, ROAD_HALF, SKY, TERRAIN, Scene
+from depthseg.synth.scene import ASPHALT, GRASS, INSTANCE_CLASSES, ROAD, SKY, TERRAIN, Scene
 
 MAX_DEPTH = 250.0  # metres; the farthest depth written (KITTI PNGs encode up to 255.99 m)
 SUN = np.array([0.35, 0.45, 0.82], dtype=np.float32) / np.linalg.norm([0.35, 0.45, 0.82])
@@ -79,7 +79,7 @@ class CameraRenderer:
         prims = scene.prims
         params = prims.at(time_s)
         origin = scene.velo_position(time_s, self.rig.velo_height) + self.centre
-        hits = cast(self.grid, origin, prims, params, ROAD_HALF, max_t=MAX_DEPTH * 1.5)
+        hits = cast(self.grid, origin, prims, params, scene.street.road_half, max_t=MAX_DEPTH * 1.5)
         return self.shade(hits, scene, params, origin, time_s)
 
     def shade(self, hits: Hits, scene: Scene, params: np.ndarray, origin: np.ndarray,
