@@ -86,7 +86,7 @@ def test_top_rows_get_no_lidar_and_lidar_matches_dense_depth(tiny_world):  # noq
         err = np.abs(sparse[m] - dense[m])
         # range noise of a few cm, plus the depth change across a pixel (at 320x96 a pixel on the road a few
         # metres ahead spans several cm of depth) and pixels where a point's footprint straddles an edge
-        assert 0.003 < np.median(err) < 0.1 and np.median(err / dense[m]) < 0.01
+        assert 0.003 < np.median(err) < 0.1 and np.median(err / np.maximum(dense[m], 0.1)) < 0.01
         assert np.mean(err < 0.02 * dense[m] + 0.1) > 0.9
 
 

@@ -11,6 +11,7 @@ Everything follows from the seed: the same options give the same bytes.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from pathlib import Path
@@ -19,12 +20,12 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError
 from depthseg.geometry.projection import project_velodyne
 from depthseg.io.atomic import atomic_write_json
-from depthseg.io.depth_png import write_depth_png
+from depthseg.io.labels import LABELS
 from depthseg.io.staging import StagedDir
-from depthseg.io.velodyne import write_velodyne_bin
 from depthseg.synth.lidar import Lidar, LidarSpec, accumulated_groundtruth, homogeneous_pixels
 from depthseg.synth.render import CameraRenderer
 from depthseg.synth.rig import KITTI_SIZE, SensorRig, make_rig
@@ -32,16 +33,19 @@ from depthseg.synth.scene import Scene, make_scene
 from depthseg.synth.writer import (
     WorldLayout,
     write_calibration,
+    write_depth_png,
     write_mapping,
     write_oxts,
     write_rgb,
     write_semantics,
     write_timestamps,
+    write_velodyne_bin,
 )
 
 FRAME_PERIOD = 0.1  # seconds (10 Hz)
 ACCUMULATE = 5  # neighbouring scans each side for the ground truth (11 in all, as KITTI)
 EMPTY_FRACTION = 58 / 200  # share of empty lines in the real train_mapping.txt
+LABEL_NAMES = {lab.id: lab.name for lab in LABELS}
 
 
 @dataclass(frozen=True)
@@ -55,7 +59,8 @@ class SynthOptions:
         seed: the world's seed.
         size: ``(width, height)`` of the images, pixels.
         date: recording date folder name.
-        semantics_every: about one frame in this many becomes a semantics frame.
+        semantics_every: about one frame in this many becomes a semantics frame (1 = every frame that has a
+            next frame, as KITTI's "_11" image needs).
         overwrite: replace a non-empty ``out`` (only once the new world is complete).
         lidar: the scanner.
     """
@@ -100,6 +105,30 @@ class World:
                 for k in range(self.opts.frames_per_drive)]
 
 
+class ClassShares:
+    """Per-class pixel counts of semantics frames, over the whole image and its upper scene (above each column's
+    top lidar return, :func:`depthseg.depth.regions.upper_scene_mask`)."""
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self.counts = {"all": np.zeros(256, np.int64), "upper": np.zeros(256, np.int64)}
+
+    def add(self, label: np.ndarray, upper: np.ndarray) -> None:
+        """Count one frame: ``[H, W] uint8`` label ids and its ``[H, W] bool`` upper-scene mask."""
+        self.frames += 1
+        self.counts["all"] += np.bincount(label.ravel(), minlength=256)
+        self.counts["upper"] += np.bincount(label[upper], minlength=256)
+
+    def summary(self) -> dict[str, Any]:
+        """``{"frames": n, "all": {class name: share}, "upper": {...}}``, shares of the region's pixels (0..1),
+        classes in label-id order, absent classes left out."""
+        out: dict[str, Any] = {"frames": self.frames}
+        for region, counts in self.counts.items():
+            total = max(int(counts.sum()), 1)
+            out[region] = {LABEL_NAMES[i]: round(int(counts[i]) / total, 5) for i in np.flatnonzero(counts)}
+        return out
+
+
 def _plan_semantics(opts: SynthOptions) -> list[tuple[int, int] | None]:
     """Mapping lines: ``(drive, frame)`` of published frames, None for frames of the unpublished drive."""
     rng = drive_rng(opts.seed, 0, 2)
@@ -107,7 +136,7 @@ def _plan_semantics(opts: SynthOptions) -> list[tuple[int, int] | None]:
     refs: list[tuple[int, int] | None] = []
     for drive in range(1, opts.drives + 1):
         eligible = np.arange(0, max(n - 1, 1))  # the next raw frame (the "_11" image) must exist
-        count = max(1, len(eligible) // max(opts.semantics_every, 1))
+        count = max(1, len(eligible) // opts.semantics_every)
         refs += [(drive, int(k)) for k in np.sort(rng.choice(eligible, size=count, replace=False))]
     refs += [None] * int(round(len(refs) * EMPTY_FRACTION / (1 - EMPTY_FRACTION)))
     order = rng.permutation(len(refs))
@@ -115,8 +144,9 @@ def _plan_semantics(opts: SynthOptions) -> list[tuple[int, int] | None]:
 
 
 def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
-                semantics: dict[tuple[int, int], int], progress=None) -> dict[str, Any]:
-    """Render and write one published drive; returns its summary (frames, classes, lidar figures)."""
+                semantics: dict[tuple[int, int], int], shares: ClassShares, progress=None) -> dict[str, Any]:
+    """Render and write one published drive; returns its summary (frames, classes, lidar figures) and adds its
+    semantics frames' labels to ``shares``."""
     opts, rig, calib = world.opts, world.rig, world.rig.calib
     scene = world.scene(drive)
     scans = world.scans(scene, drive)
@@ -152,6 +182,8 @@ def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
                 write_depth_png(layout.groundtruth(split, drive, cam, k), gt)
         if (drive, k) in semantics:
             write_semantics(layout, semantics[(drive, k)], left_path, frames[2].label, frames[2].instance)
+            upper = upper_scene_mask(project_velodyne(scans[k], calib, rig.size, camera=2))
+            shares.add(frames[2].label, upper)
         if progress is not None:
             progress.update(1)
     return {"drive": layout.drive_name(drive), "frames": n, "depth_split": split,
@@ -176,6 +208,8 @@ def synthesize(opts: SynthOptions) -> dict[str, Any]:
         raise DepthsegError(f"--date {opts.date!r}: expected a recording date like 2011_09_26") from None
     if opts.frames_per_drive < 2:
         raise DepthsegError(f"--frames-per-drive must be at least 2, got {opts.frames_per_drive}")
+    if opts.semantics_every < 1:
+        raise DepthsegError(f"--semantics-every must be at least 1, got {opts.semantics_every}")
     try:
         world = World(opts)
     except ValueError as e:
@@ -187,11 +221,12 @@ def synthesize(opts: SynthOptions) -> dict[str, Any]:
         lines = _plan_semantics(opts)
         semantics = {ref: i for i, ref in enumerate(lines) if ref is not None}
         drives = []
+        shares = ClassShares()
         total = opts.drives * opts.frames_per_drive + sum(ref is None for ref in lines)
         with tqdm(total=total, desc="synth", unit="frame", disable=None) as progress:
             for d in range(1, opts.drives + 1):
                 split = "val" if opts.drives >= 2 and d == opts.drives else "train"
-                drives.append(write_drive(world, layout, d, split, semantics, progress))
+                drives.append(write_drive(world, layout, d, split, semantics, shares, progress))
             # frames of a drive that is not in raw/: the semantics frames behind the empty mapping lines
             hidden = opts.drives + 1
             scene = make_scene(drive_rng(opts.seed, hidden, 0), len(lines) * 1.0 + 1.0)
@@ -212,9 +247,13 @@ def synthesize(opts: SynthOptions) -> dict[str, Any]:
                       "azimuth_step_deg": float(np.diff(opts.lidar.azimuths_deg[:2])[0]),
                       "azimuth_half_deg": opts.lidar.azimuth_half_deg, "max_range_m": opts.lidar.max_range,
                       "range_noise_m": opts.lidar.range_noise},
+            "semantics_every": opts.semantics_every,
             "mapping_lines": len(lines), "empty_mapping_lines": sum(ref is None for ref in lines),
+            "class_shares": shares.summary(),
             "drives": drives,
         }
+        if hasattr(os, "sync"):
+            os.sync()  # the staged files are written without fsync (see depthseg.synth.writer): flush them once
         atomic_write_json(layout.root / "synth.json", summary)
         staged.publish()
     except BaseException:
@@ -228,6 +267,13 @@ def summary_text(summary: dict[str, Any], out: Path) -> str:
     lines = [f"synth: {len(summary['drives'])} drives x {summary['frames_per_drive']} frames "
              f"({summary['size'][0]}x{summary['size'][1]}, seed {summary['seed']}) -> {out}",
              f"  semantics frames {summary['mapping_lines']} ({summary['empty_mapping_lines']} empty mapping lines)"]
+    shares = summary["class_shares"]
+    if shares["frames"]:
+        upper = shares["upper"]
+        lines.append(f"  class pixel shares over the {shares['frames']} semantics frames of published drives, whole "
+                     f"image (upper scene, above the top lidar return):")
+        lines += [f"    {name:<14} {share * 100:5.1f} % ({upper.get(name, 0.0) * 100:5.1f} %)"
+                  for name, share in sorted(shares["all"].items(), key=lambda kv: -kv[1])]
     for d in summary["drives"]:
         lines.append(f"  {d['drive']}: {len(d['label_ids'])} classes, depth split {d['depth_split']}, "
                      f"median lidar pixels {d['median_lidar_pixels'] or 'n/a (no depth-completion frames)'}")

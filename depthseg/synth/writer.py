@@ -22,14 +22,46 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from depthseg.io.atomic import atomic_write_bytes, atomic_write_png, atomic_write_text
+from depthseg.errors import DepthsegError
 from depthseg.io.calibration import CAM_TO_CAM, VELO_TO_CAM
-from depthseg.io.depth_png import write_depth_png
+from depthseg.io.depth_png import encode_depth
 from depthseg.io.labels import colorize_label_ids
-from depthseg.io.velodyne import write_velodyne_bin
 from depthseg.synth.rig import SensorRig, format_calib
 
 IMU_TO_VELO = "calib_imu_to_velo.txt"
+
+
+# The world is written into a staging folder that is renamed into place only when complete
+# (:class:`depthseg.io.staging.StagedDir`), so its files need no atomic rename of their own, nor a per-file
+# fsync (which took half the time of a small world): :func:`depthseg.synth.world.synthesize` flushes them once,
+# before it writes the marker ``synth.json``.
+def write_bytes(path: Path, data: bytes) -> Path:
+    """Write a file of the staged world, creating its folder."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(data)
+    return path
+
+
+def write_text(path: Path, text: str) -> Path:
+    return write_bytes(path, text.encode())
+
+
+def write_png(path: Path, image: np.ndarray) -> Path:
+    """Encode ``image`` (uint8 or uint16, BGR order) as PNG."""
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise DepthsegError(f"{path}: OpenCV could not encode a {image.dtype} array of shape {image.shape} as PNG")
+    return write_bytes(path, buf.tobytes())
+
+
+def write_depth_png(path: Path, depth: np.ndarray) -> Path:
+    """``[H, W]`` metres as a KITTI depth PNG."""
+    return write_png(path, encode_depth(depth))
+
+
+def write_velodyne_bin(path: Path, points: np.ndarray) -> Path:
+    """``[N, 4] float32`` points as a KITTI ``.bin``."""
+    return write_bytes(path, np.asarray(points).astype("<f4").tobytes())
 
 
 class WorldLayout:
@@ -80,9 +112,9 @@ class WorldLayout:
 
 def write_calibration(layout: WorldLayout, rig: SensorRig) -> None:
     """Write the date's three calibration files in the genuine files' layout."""
-    atomic_write_text(layout.date_dir / CAM_TO_CAM, format_calib(rig.cam_to_cam))
-    atomic_write_text(layout.date_dir / VELO_TO_CAM, format_calib(rig.velo_to_cam))
-    atomic_write_text(layout.date_dir / IMU_TO_VELO, format_calib(rig.imu_to_velo))
+    write_text(layout.date_dir / CAM_TO_CAM, format_calib(rig.cam_to_cam))
+    write_text(layout.date_dir / VELO_TO_CAM, format_calib(rig.velo_to_cam))
+    write_text(layout.date_dir / IMU_TO_VELO, format_calib(rig.imu_to_velo))
 
 
 def format_timestamps(start: datetime, seconds: np.ndarray) -> str:
@@ -100,11 +132,11 @@ def write_timestamps(layout: WorldLayout, number: int, start: datetime, times: n
     """Timestamps of the colour cameras and of the Velodyne (start, middle and end of each sweep)."""
     drive = layout.drive_dir(number)
     for cam in (2, 3):
-        atomic_write_text(drive / f"image_{cam:02d}" / "timestamps.txt", format_timestamps(start, times))
+        write_text(drive / f"image_{cam:02d}" / "timestamps.txt", format_timestamps(start, times))
     velo = drive / "velodyne_points"
-    atomic_write_text(velo / "timestamps.txt", format_timestamps(start, times))
-    atomic_write_text(velo / "timestamps_start.txt", format_timestamps(start, times - scan_period / 2))
-    atomic_write_text(velo / "timestamps_end.txt", format_timestamps(start, times + scan_period / 2))
+    write_text(velo / "timestamps.txt", format_timestamps(start, times))
+    write_text(velo / "timestamps_start.txt", format_timestamps(start, times - scan_period / 2))
+    write_text(velo / "timestamps_end.txt", format_timestamps(start, times + scan_period / 2))
 
 
 OXTS_FIELDS = (
@@ -158,31 +190,31 @@ def write_oxts(layout: WorldLayout, number: int, start: datetime, times: np.ndar
                speed: float) -> None:
     """The drive's GPS/IMU records: ``[N, 3]`` world positions of the oxts unit, metres."""
     oxts = layout.drive_dir(number) / "oxts"
-    atomic_write_text(oxts / "dataformat.txt", "".join(f"{name}:   {text}\n" for name, text in OXTS_FIELDS))
-    atomic_write_text(oxts / "timestamps.txt", format_timestamps(start, times))
+    write_text(oxts / "dataformat.txt", "".join(f"{name}:   {text}\n" for name, text in OXTS_FIELDS))
+    write_text(oxts / "timestamps.txt", format_timestamps(start, times))
     for k, pos in enumerate(positions):
-        atomic_write_text(oxts / "data" / f"{k:010d}.txt", oxts_line(pos, speed) + "\n")
+        write_text(oxts / "data" / f"{k:010d}.txt", oxts_line(pos, speed) + "\n")
 
 
 def write_rgb(path: Path, rgb: np.ndarray) -> Path:
     """Write an ``[H, W, 3] uint8`` RGB image as a colour PNG."""
-    return atomic_write_png(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    return write_png(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
 def write_semantics(layout: WorldLayout, index: int, image_02: Path, label: np.ndarray,
                     instance: np.ndarray) -> None:
     """One ``data_semantics/training`` frame; ``image_2`` is the raw image_02 file, byte for byte."""
-    atomic_write_bytes(layout.semantics("image_2", index), image_02.read_bytes())
-    atomic_write_png(layout.semantics("semantic", index), label)
+    write_bytes(layout.semantics("image_2", index), image_02.read_bytes())
+    write_png(layout.semantics("semantic", index), label)
     write_rgb(layout.semantics("semantic_rgb", index), colorize_label_ids(label))
-    atomic_write_png(layout.semantics("instance", index), instance)
+    write_png(layout.semantics("instance", index), instance)
 
 
 def write_mapping(layout: WorldLayout, lines: list[tuple[int, int] | None]) -> None:
     """``train_mapping.txt``: line i names the raw frame of semantics frame i, or is empty (None)."""
     text = "".join(
         "\n" if ref is None else f"{layout.date} {layout.drive_name(ref[0])} {ref[1]:010d}\n" for ref in lines)
-    atomic_write_text(layout.mapping, text)
+    write_text(layout.mapping, text)
 
 
 __all__ = ["WorldLayout", "write_calibration", "write_timestamps", "write_oxts", "write_rgb", "write_semantics",
