@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from depthseg.depth.metrics import d1_all
-from depthseg.depth.stereo import SGBMParams, fill_background
+from depthseg.depth.stereo import SGBMParams, compute_disparity, disparities_for_width, fill_background
 from depthseg.geometry.disparity import depth_to_disparity
 from depthseg.synth.scene import BUS, TRUCK
 from depthseg.synth.world import SynthOptions, World
@@ -73,7 +73,8 @@ def _sgbm(block: int, tuned: bool):
 def test_sgbm_d1_all_under_15_percent():
     worlds = {}
     scores = {}
-    matchers = {"tuned": _sgbm(3, True), "defaults": _sgbm(3, False), "depthseg": SGBMParams().matcher()}
+    matchers = {"tuned": _sgbm(3, True), "defaults": _sgbm(3, False),
+                "depthseg": SGBMParams(num_disparities=128).matcher()}
     for seed, drive, t in SGBM_FRAMES:
         world = worlds.setdefault(seed, World(SynthOptions(out=Path("unused"), seed=seed)))  # full KITTI size
         scene = world.scene(drive)
@@ -119,3 +120,19 @@ def test_nothing_in_view_is_too_near_for_stereo_and_no_tall_vehicle_is_alongside
             assert frame.depth[seen].min() > NEAREST, (drive, k)
             tall = np.isin(frame.label[:, :border], (TRUCK, BUS)) & seen[:, :border]
             assert not tall.any() or frame.depth[:, :border][tall].min() > 5.0, (drive, k)
+
+
+def test_sgbm_disparity_range_scales_with_the_image_width():
+    assert disparities_for_width(1242) == 128  # KITTI's
+    assert [disparities_for_width(w) for w in (621, 414, 310, 64)] == [64, 48, 32, 16]
+    # at a third of KITTI's width the default range still reaches the nearest depth the world shows (3.2 m):
+    # with 128 disparities the first 128 of 414 columns would have none
+    world = World(SynthOptions(out=Path("unused"), size=(414, 125), seed=0))
+    scene = world.scene(1)
+    left, right = world.cameras[2].render(scene, 0.5), world.cameras[3].render(scene, 0.5)
+    disp = compute_disparity(left.rgb, right.rgb)
+    assert (disp[:, 48:64] > 0).mean() > 0.5
+    assert (compute_disparity(left.rgb, right.rgb, SGBMParams(num_disparities=128))[:, 48:64] > 0).mean() == 0
+    calib = world.rig.calib
+    gt = depth_to_disparity(left.depth, calib.focal, calib.baseline)
+    assert gt.max() < 48 and d1_all(disp, np.where(disp > 0, gt, 0)) < 0.1

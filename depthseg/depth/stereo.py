@@ -22,7 +22,7 @@ interpolation, so the map becomes dense the way the benchmark makes submitted ma
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import cv2
@@ -46,7 +46,10 @@ class SGBMParams:
     """StereoSGBM settings (disparities in pixels).
 
     Attributes:
-        num_disparities: search range, a positive multiple of 16, smaller than the image width.
+        num_disparities: search range, a positive multiple of 16, smaller than the image width; 0 (the
+            default) scales it with the image width: 128 at KITTI's 1242 px, else ``128 * width / 1242`` rounded
+            to a multiple of 16 (at least 16), so that a reduced image keeps KITTI's nearest measurable depth
+            (about 3.2 m) instead of losing its first 128 columns (:func:`disparities_for_width`).
         block_size: odd matching block size.
         p1_factor: P1 = p1_factor * channels * block_size^2 (penalty of a 1-px disparity change).
         p2_factor: P2 = p2_factor * channels * block_size^2 (penalty of a larger change).
@@ -59,7 +62,7 @@ class SGBMParams:
         fill: ``"none"`` or ``"background"`` (KITTI devkit hole interpolation).
     """
 
-    num_disparities: int = 128
+    num_disparities: int = 0
     block_size: int = 3
     p1_factor: int = 4
     p2_factor: int = 32
@@ -72,8 +75,9 @@ class SGBMParams:
     fill: str = "none"
 
     def __post_init__(self) -> None:
-        if self.num_disparities <= 0 or self.num_disparities % 16:
-            raise DepthsegError(f"sgbm: num_disparities must be a positive multiple of 16, got {self.num_disparities}")
+        if self.num_disparities < 0 or self.num_disparities % 16:
+            raise DepthsegError(f"sgbm: num_disparities must be 0 (scaled with the width) or a positive multiple "
+                                f"of 16, got {self.num_disparities}")
         if self.block_size < 1 or self.block_size % 2 == 0:
             raise DepthsegError(f"sgbm: block_size must be odd and positive, got {self.block_size}")
         if self.mode not in MODES:
@@ -92,6 +96,18 @@ class SGBMParams:
             speckleRange=self.speckle_range, mode=MODES[self.mode])
 
 
+KITTI_WIDTH = 1242
+KITTI_DISPARITIES = 128
+
+
+def disparities_for_width(width: int) -> int:
+    """SGBM's disparity range for images ``width`` px wide: 128 at KITTI's 1242, else scaled with the width and
+    rounded to a multiple of 16 (at least 16)."""
+    if width == KITTI_WIDTH:
+        return KITTI_DISPARITIES
+    return max(16, int(round(KITTI_DISPARITIES * width / KITTI_WIDTH / 16)) * 16)
+
+
 def compute_disparity(left: np.ndarray, right: np.ndarray, params: SGBMParams = SGBMParams()) -> np.ndarray:
     """SGBM disparity of the left image.
 
@@ -105,6 +121,8 @@ def compute_disparity(left: np.ndarray, right: np.ndarray, params: SGBMParams = 
     """
     if left.shape != right.shape:
         raise DepthsegError(f"sgbm: left {left.shape} and right {right.shape} images differ in size")
+    if params.num_disparities == 0:
+        params = replace(params, num_disparities=disparities_for_width(left.shape[1]))
     if left.shape[1] <= params.num_disparities:
         raise DepthsegError(f"sgbm: image width {left.shape[1]} must exceed num_disparities "
                             f"{params.num_disparities}")
