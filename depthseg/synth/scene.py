@@ -291,8 +291,8 @@ def _pole(b: _Builder, rng, st: Street, x: float, side: int, kind: str) -> None:
     ya = y - side * rng.uniform(3.5, st.road_half - 0.5)
     b.box(x - 0.08, min(y, ya), top - 0.1, x + 0.08, max(y, ya), top + 0.1, POLE, METAL)
     if kind == "light":
-        for yl in (ya, (y + ya) / 2):
-            b.box(x - 0.25, yl - 0.2, top - 1.0, x + 0.25, yl + 0.2, top - 0.1, TRAFFIC_LIGHT,
+        for yl in (ya, (y + ya) / 2, (3 * y + ya) / 4):
+            b.box(x - 0.2, yl - 0.25, top - 1.1, x + 0.2, yl + 0.25, top - 0.1, TRAFFIC_LIGHT,
                   ((0.15, 0.15, 0.12), 0.2, 0.3))
     else:
         w = rng.uniform(1.2, 2.4)
@@ -362,11 +362,12 @@ def make_scene(rng: np.random.Generator, duration_s: float) -> Scene:
     asphalt, grass = ASPHALT, FOLIAGE
     curb = st.curb_height
     # places of the items every drive gets (added below); parking stays clear of them so they stay visible
-    fence_x = x_start + 12 + rng.uniform(0, 8)
-    wall_x = x_start + 30 + rng.uniform(0, 8)
+    bus_x = x_start + rng.uniform(20, 30)
+    wall_x = bus_x + 7 + rng.uniform(0, 5)
+    fence_x = x_start + 6 + rng.uniform(0, 6)
     truck_x = x_start + ego_speed * duration_s + rng.uniform(12, 20)
-    bus_x = wall_x + rng.uniform(30, 45)
-    keep_clear = {1: ((fence_x - 4, wall_x + 24), (bus_x - 8, bus_x + 8)), -1: ((truck_x - 9, truck_x + 9),)}
+    taken = {1: ((bus_x - 7, bus_x + 7),), -1: ((truck_x - 9, truck_x + 9),)}
+    low_only = {1: (wall_x - 4, wall_x + 22), -1: (fence_x - 3, fence_x + 21)}  # cars keep the wall, fence in view
     _markings(b, rng, st, x0, x1)
     for side in (-1, 1):
         b.box(x0, side * st.road_half, -1.0, x1, side * st.sidewalk_outer, curb, SIDEWALK,
@@ -400,17 +401,17 @@ def make_scene(rng: np.random.Generator, duration_s: float) -> Scene:
         while x < x1:
             y = side * rng.uniform(st.sidewalk_outer + 1.0, st.building_y - 1.0)
             _tree(b, rng, x, y, 0.0, rng.uniform(2.0, 3.5), rng.uniform(1.5, 2.8))
-            x += rng.uniform(8, 22)
+            x += rng.uniform(12, 30)
         # street trees at the back of the sidewalk whose crowns overhang it and the parking strip
         x = x0 + rng.uniform(0, 20)
         while x < x1:
             _tree(b, rng, x, side * (st.sidewalk_outer - 0.6), curb, rng.uniform(3.4, 4.4), rng.uniform(2.2, 3.2))
-            x += rng.uniform(14, 40)
+            x += rng.uniform(20, 45)
         # kerb-side poles: signs, lamps, and traffic lights and signs on arms over the road
         x = x0 + rng.uniform(0, 12)
         while x < x1:
-            _pole(b, rng, st, x, side, str(rng.choice(["sign", "lamp", "light", "gantry"], p=[0.35, 0.3, 0.2, 0.15])))
-            x += rng.uniform(10, 25)
+            _pole(b, rng, st, x, side, str(rng.choice(["sign", "lamp", "light", "gantry"], p=[0.25, 0.25, 0.3, 0.2])))
+            x += rng.uniform(8, 20)
         # people on the sidewalk, some walking; bicycles parked there
         for _ in range(int((x1 - x0) / 25)):
             y = side * rng.uniform(st.road_half + 1.0, st.sidewalk_outer - 0.5)
@@ -422,10 +423,13 @@ def make_scene(rng: np.random.Generator, duration_s: float) -> Scene:
         x = x0 + rng.uniform(0, 10)
         while x < x1:
             r = rng.random()
-            kind = CAR if r < 0.62 else TRUCK if r < 0.76 else BUS if r < 0.9 else MOTORCYCLE
+            kind = CAR if r < 0.6 else TRUCK if r < 0.76 else BUS if r < 0.9 else MOTORCYCLE
             length = {CAR: rng.uniform(3.8, 4.8), TRUCK: rng.uniform(7, 10), BUS: rng.uniform(11, 13),
                       MOTORCYCLE: 2.0}[kind]
-            if all(x + length < c0 or x > c1 for c0, c1 in keep_clear[side]):
+            c0, c1 = low_only[side]
+            if kind in (TRUCK, BUS) and not (x + length < c0 or x > c1):
+                kind, length = CAR, rng.uniform(3.8, 4.8)
+            if all(x + length < c0 or x > c1 for c0, c1 in taken[side]):
                 _vehicle(b, rng, x + length / 2, side * st.parked_y(VEHICLE_WIDTH[kind]), length, kind)
             x += length + rng.uniform(1.5, 10)
     # near the start, whatever the dice said: a traffic light, a traffic sign, a lamp, a person, an oncoming bus,
@@ -438,16 +442,17 @@ def make_scene(rng: np.random.Generator, duration_s: float) -> Scene:
     x, speed = x_start + rng.uniform(60, 90), rng.uniform(6, 10)
     _vehicle(b, rng, max(x, _meets_after(x_start, 11.5, speed + ego_speed, duration_s)), st.oncoming_y, 11.5, BUS,
              speed=-speed)
-    _vehicle(b, rng, bus_x, st.parked_y(VEHICLE_WIDTH[BUS]), 12.0, BUS)
+    _vehicle(b, rng, bus_x, st.parked_y(VEHICLE_WIDTH[BUS]), 12.0, BUS)  # parked across the road
     speed = rng.uniform(3.5, 6.0)  # a cyclist between the lane and the parked cars, caught up only slowly
     _two_wheeler(b, rng, _ahead_after(x_start, ego_speed, speed, duration_s, 10.0) + rng.uniform(0, 15),
                  -(st.lane_width + 0.45), BICYCLE, speed, rider=True)
     _two_wheeler(b, rng, x_start + rng.uniform(12, 40), -st.lane_y, MOTORCYCLE, ego_speed + rng.uniform(0.5, 3.0),
                  rider=True)
-    # a fence and a wall a little ahead on the left, at the back of the sidewalk (seen across the road)
-    for kind, colour, thick, x in ((FENCE, (0.50, 0.42, 0.36), 0.06, fence_x), (WALL, (0.60, 0.58, 0.55), 0.3, wall_x)):
-        y = st.sidewalk_outer + 0.2
-        b.box(x, y, 0.0, x + rng.uniform(12, 20), y + thick, rng.uniform(2.2, 2.6), kind,
+    # a fence a little ahead on the right and a wall beyond the bus on the left, at the back of the sidewalk
+    for kind, colour, thick, x, side in ((FENCE, (0.50, 0.42, 0.36), 0.06, fence_x, -1),
+                                         (WALL, (0.60, 0.58, 0.55), 0.3, wall_x, 1)):
+        y = side * (st.sidewalk_outer + 0.2)
+        b.box(x, y, 0.0, x + rng.uniform(12, 20), y + side * thick, rng.uniform(2.2, 2.6), kind,
               (_vary(rng, colour), 0.35, 0.4))
     # a truck parked ahead on the right, which the car approaches: taller than the top lidar beam reaches
     _vehicle(b, rng, truck_x, -st.parked_y(VEHICLE_WIDTH[TRUCK]), 9.0, TRUCK)
