@@ -17,6 +17,10 @@ from depthseg.io.labels import (
 )
 from depthseg.synth.scene import (
     BUILDING,
+    BUS,
+    BUS_PAINTS,
+    FACADES,
+    GLASS,
     INSTANCE_CLASSES,
     ROAD,
     SIDEWALK,
@@ -89,3 +93,45 @@ def test_look_alike_classes_differ_in_geometry_not_colour():
     assert np.abs(np.median(road_z)) < 0.01
     assert abs(np.median(side_z) - scene.street.curb_height) < 0.02  # the raised sidewalk (its curb faces are lower)
     assert np.median(np.concatenate(heights[VEGETATION])) > 0.5 > np.abs(np.median(np.concatenate(heights[TERRAIN])))
+
+
+def test_street_cross_section_varies_per_drive_and_follows_the_seed():
+    worlds = {s: World(SynthOptions(out=Path("unused"), size=(64, 32), seed=s)) for s in (0, 1)}
+    streets = [worlds[s].scene(d).street for s in (0, 1) for d in (1, 2, 3)]
+    assert World(SynthOptions(out=Path("unused"), size=(64, 32), seed=0)).scene(1).street == streets[0]
+    for field in ("lane_width", "road_half", "sidewalk_outer", "curb_height", "building_y"):
+        assert len({round(getattr(st, field), 4) for st in streets}) == len(streets), field
+    assert len({(st.centre_line, st.edge_lines) for st in streets}) >= 3
+    for st in streets:
+        assert 0.10 <= st.curb_height <= 0.20 and 2.0 <= st.sidewalk_outer - st.road_half <= 4.5
+        assert 7.3 <= st.road_half <= 9.3
+    # the road edge a camera sees moves: road pixels of the same image row end at different columns
+    edges = []
+    for s in (0, 1):
+        scene = worlds[s].scene(1)
+        cam = worlds[s].cameras[2]
+        frame = cam.render(scene, 0.0)
+        row = frame.label[-6]
+        edges.append(int(np.flatnonzero(row == ROAD).max()))
+    assert edges[0] != edges[1]
+
+
+def test_buses_have_their_own_height_paint_and_window_band():
+    scene = World(SynthOptions(out=Path("unused"), size=(64, 32), seed=4)).scene(1)
+    p = scene.prims
+    paints = np.array(BUS_PAINTS)
+    facades = np.array(FACADES)
+    for inst in np.unique(p.instance[p.label == BUS]):
+        parts = np.flatnonzero((p.label == BUS) & (p.instance == inst))
+        top = p.params[parts, 5].max()
+        assert 2.9 <= top <= 3.25
+        glass = [k for k in parts if np.allclose(p.albedo[k], GLASS[0])]
+        body = [k for k in parts if k not in glass]
+        assert len(glass) == 1 and len(body) == 1
+        assert np.abs(paints - p.albedo[body[0]]).max(axis=1).min() < 0.1  # a bus paint, not a facade
+        assert np.abs(facades - p.albedo[body[0]]).max(axis=1).min() > 0.1
+    trucks = np.flatnonzero(p.label == TRUCK)
+    assert p.params[trucks, 5].max() >= 3.4  # the cargo boxes: taller, facade-coloured (truck/building look alike)
+    for inst in np.unique(p.instance[trucks]):
+        cargo = trucks[p.instance[trucks] == inst][0]
+        assert np.abs(facades - p.albedo[cargo]).max(axis=1).min() < 0.1

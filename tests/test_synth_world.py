@@ -11,11 +11,15 @@ import pytest
 
 from depthseg import cli
 from depthseg.cli.synth import parse_size
+from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError
+from depthseg.geometry.projection import project_velodyne
+from depthseg.io.calibration import read_raw_calib
 from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_rgb
-from depthseg.io.labels import read_semantic
+from depthseg.io.labels import LABELS, read_semantic
 from depthseg.io.mapping import read_train_mapping
+from depthseg.io.velodyne import read_velodyne_bin
 from tests.synth_fixtures import TINY_ARGS, tiny_world  # noqa: F401
 
 DATE = "2011_09_26"
@@ -159,3 +163,47 @@ def test_oxts_records_follow_the_car(tiny_world):  # noqa: F811
 def test_bad_date_is_a_user_error(tmp_path, capsys):
     assert cli.main(["synth", "--out", str(tmp_path / "w"), "--date", "2011-09-26", "--size", "64x32"]) == 2
     assert "--date" in capsys.readouterr().err and not (tmp_path / "w").exists()
+
+
+def test_semantics_every_1_labels_every_frame(tmp_path, capsys):
+    out = tmp_path / "w"
+    args = ["synth", "--out", str(out), "--drives", "2", "--frames-per-drive", "4", "--size", "96x32"]
+    assert cli.main([*args, "--semantics-every", "0"]) == 2
+    assert "--semantics-every must be at least 1" in capsys.readouterr().err and not out.exists()
+    assert cli.main([*args, "--semantics-every", "1"]) == 0
+    lines = read_train_mapping(out / "devkit" / "mapping" / "train_mapping.txt")
+    refs = sorted((line.ref.drive, line.ref.frame) for line in lines if line.ref is not None)
+    # every frame that has a next frame (the "_11" image), through the mapping with its empty lines
+    assert refs == [(d, f"{k:010d}") for d in DRIVES for k in range(3)]
+    assert sum(line.is_empty for line in lines) == round(6 * 58 / 142)
+    assert len(list((out / "data_semantics" / "training" / "semantic").glob("*.png"))) == len(lines)
+    summary = json.loads((out / "synth.json").read_text())
+    assert summary["semantics_every"] == 1 and summary["class_shares"]["frames"] == 6
+
+
+NAMES = {lab.id: lab.name for lab in LABELS}
+
+
+def test_class_shares_are_those_of_the_published_semantics_frames(tiny_world, capsys):  # noqa: F811
+    shares = json.loads((tiny_world / "synth.json").read_text())["class_shares"]
+    calib = read_raw_calib(tiny_world / "raw" / DATE)
+    counts = {"all": np.zeros(256, np.int64), "upper": np.zeros(256, np.int64)}
+    refs = [line for line in read_train_mapping(tiny_world / "devkit" / "mapping" / "train_mapping.txt") if line.ref]
+    for line in refs:
+        label = read_semantic(tiny_world / "data_semantics" / "training" / "semantic" / f"{line.image_id}.png")
+        scan = read_velodyne_bin(tiny_world / "raw" / DATE / line.ref.drive / "velodyne_points" / "data"
+                                 / f"{line.ref.frame}.bin")
+        upper = upper_scene_mask(project_velodyne(scan, calib, calib.image_size))
+        counts["all"] += np.bincount(label.ravel(), minlength=256)
+        counts["upper"] += np.bincount(label[upper], minlength=256)
+    assert shares["frames"] == len(refs)
+    for region, c in counts.items():
+        # every class listed appears in the frames, with its share of the region's pixels
+        assert set(shares[region]) == {NAMES[i] for i in np.flatnonzero(c)}
+        for i in np.flatnonzero(c):
+            assert abs(shares[region][NAMES[i]] - c[i] / c.sum()) < 1e-5
+    # every class the world places shows in a few frames, in the upper scene several of them
+    assert set(shares["all"]) >= {"road", "sidewalk", "building", "wall", "fence", "pole", "traffic light",
+                                  "traffic sign", "vegetation", "terrain", "sky", "person", "rider", "car", "truck",
+                                  "bus", "motorcycle", "bicycle"}
+    assert sum(v >= 0.01 for v in shares["upper"].values()) >= 6
