@@ -91,8 +91,8 @@ def test_summary_file(tiny_world):  # noqa: F811
 
 def test_same_seed_same_bytes_other_seed_other_world(tiny_world, tmp_path):  # noqa: F811
     again = tmp_path / "again"
-    assert cli.main(["synth", "--out", str(again), *TINY_ARGS]) == 0
-    assert _digest(again) == _digest(tiny_world)
+    assert cli.main(["synth", "--out", str(again), *TINY_ARGS, "--workers", "2"]) == 0
+    assert _digest(again) == _digest(tiny_world)  # whatever the number of processes
     other = tmp_path / "other"
     args = ["--drives", "1", "--frames-per-drive", "2", "--seed", "8", "--size", "320x96"]
     assert cli.main(["synth", "--out", str(other), *args]) == 0

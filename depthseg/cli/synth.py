@@ -42,13 +42,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="about one frame in N becomes a KITTI Semantics frame (default 4; 1 = every frame but "
                         "each drive's last, whose next frame the devkit's _11 image needs)")
     p.add_argument("--date", default="2011_09_26", help="recording date folder name (default 2011_09_26)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes rendering drives in parallel (default 1; the world is the same for any number)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out (only once finished)")
 
 
 def run(args: argparse.Namespace) -> int:
     opts = SynthOptions(out=args.out, drives=args.drives, frames_per_drive=args.frames_per_drive, seed=args.seed,
                         size=parse_size(args.size), date=args.date, semantics_every=args.semantics_every,
-                        overwrite=args.overwrite)
+                        overwrite=args.overwrite, workers=args.workers)
     summary = synthesize(opts)
     print(summary_text(summary, args.out))
     return 0

@@ -12,6 +12,7 @@ Everything follows from the seed: the same options give the same bytes.
 from __future__ import annotations
 
 import os
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from pathlib import Path
@@ -63,6 +64,7 @@ class SynthOptions:
             next frame, as KITTI's "_11" image needs).
         overwrite: replace a non-empty ``out`` (only once the new world is complete).
         lidar: the scanner.
+        workers: processes rendering drives in parallel (the world is the same for any number).
     """
 
     out: Path
@@ -74,6 +76,7 @@ class SynthOptions:
     semantics_every: int = 4
     overwrite: bool = False
     lidar: LidarSpec = field(default_factory=LidarSpec)
+    workers: int = 1
 
 
 def drive_rng(seed: int, drive: int, *stream: int) -> np.random.Generator:
@@ -118,6 +121,11 @@ class ClassShares:
         self.frames += 1
         self.counts["all"] += np.bincount(label.ravel(), minlength=256)
         self.counts["upper"] += np.bincount(label[upper], minlength=256)
+
+    def merge(self, other: ClassShares) -> None:
+        self.frames += other.frames
+        for region, counts in other.counts.items():
+            self.counts[region] += counts
 
     def summary(self) -> dict[str, Any]:
         """``{"frames": n, "all": {class name: share}, "upper": {...}}``, shares of the region's pixels (0..1),
@@ -191,6 +199,61 @@ def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
             "median_lidar_pixels": int(np.median(lidar_pixels)) if lidar_pixels else None}
 
 
+_WORKER: dict[str, World] = {}
+
+
+def _init_worker(opts: SynthOptions) -> None:
+    _WORKER["world"] = World(opts)
+
+
+def _job(kind: str, arg: Any, root: Path, semantics: dict[tuple[int, int], int], lines: int,
+         progress=None) -> tuple[dict[str, Any] | None, ClassShares]:
+    """One drive (``arg`` its number), or semantics frames of the unpublished drive (``arg`` a list of
+    ``(frame number, mapping line)``); returns the drive's summary (None for the unpublished drive) and the
+    class counts of its semantics frames."""
+    world = _WORKER["world"]
+    opts = world.opts
+    layout = WorldLayout(root, opts.date)
+    shares = ClassShares()
+    if kind == "drive":
+        split = "val" if opts.drives >= 2 and arg == opts.drives else "train"
+        return write_drive(world, layout, arg, split, semantics, shares, progress), shares
+    # frames of a drive that is not in raw/: the semantics frames behind the empty mapping lines
+    scene = make_scene(drive_rng(opts.seed, opts.drives + 1, 0), lines * 1.0 + 1.0)
+    for j, i in arg:
+        frame = world.cameras[2].render(scene, j * 1.0)
+        path = layout.semantics("image_2", i)
+        write_rgb(path, frame.rgb)
+        write_semantics(layout, i, path, frame.label, frame.instance)
+        if progress is not None:
+            progress.update(1)
+    return None, shares
+
+
+def _run_jobs(world: World, jobs: list[tuple[str, Any]], root: Path, semantics: dict[tuple[int, int], int],
+              lines: int, progress):
+    """Results of the jobs in order, computed in ``world.opts.workers`` processes (in this one for 1). Each
+    job's files and numbers depend only on the seed, so the world is the same for any number of workers."""
+    workers = world.opts.workers
+    if workers <= 1:
+        _WORKER["world"] = world
+        try:
+            for kind, arg in jobs:
+                yield _job(kind, arg, root, semantics, lines, progress)
+        finally:
+            _WORKER.clear()
+        return
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(world.opts,))
+    try:
+        futures = [pool.submit(_job, kind, arg, root, semantics, lines) for kind, arg in jobs]
+        for (kind, arg), future in zip(jobs, futures):
+            result = future.result()
+            progress.update(world.opts.frames_per_drive if kind == "drive" else len(arg))
+            yield result
+    finally:  # no worker may still write into the staging folder once it is published or discarded
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def synthesize(opts: SynthOptions) -> dict[str, Any]:
     """Generate the whole world into ``opts.out`` (staged beside it, renamed into place at the end).
 
@@ -210,6 +273,8 @@ def synthesize(opts: SynthOptions) -> dict[str, Any]:
         raise DepthsegError(f"--frames-per-drive must be at least 2, got {opts.frames_per_drive}")
     if opts.semantics_every < 1:
         raise DepthsegError(f"--semantics-every must be at least 1, got {opts.semantics_every}")
+    if opts.workers < 1:
+        raise DepthsegError(f"--workers must be at least 1, got {opts.workers}")
     try:
         world = World(opts)
     except ValueError as e:
@@ -220,22 +285,18 @@ def synthesize(opts: SynthOptions) -> dict[str, Any]:
         write_calibration(layout, world.rig)
         lines = _plan_semantics(opts)
         semantics = {ref: i for i, ref in enumerate(lines) if ref is not None}
+        hidden = [(j, i) for j, i in enumerate(i for i, ref in enumerate(lines) if ref is None)]
+        jobs: list[tuple[str, Any]] = [("drive", d) for d in range(1, opts.drives + 1)]
+        step = max(opts.frames_per_drive, 1)
+        jobs += [("hidden", hidden[k:k + step]) for k in range(0, len(hidden), step)]
         drives = []
         shares = ClassShares()
-        total = opts.drives * opts.frames_per_drive + sum(ref is None for ref in lines)
+        total = opts.drives * opts.frames_per_drive + len(hidden)
         with tqdm(total=total, desc="synth", unit="frame", disable=None) as progress:
-            for d in range(1, opts.drives + 1):
-                split = "val" if opts.drives >= 2 and d == opts.drives else "train"
-                drives.append(write_drive(world, layout, d, split, semantics, shares, progress))
-            # frames of a drive that is not in raw/: the semantics frames behind the empty mapping lines
-            hidden = opts.drives + 1
-            scene = make_scene(drive_rng(opts.seed, hidden, 0), len(lines) * 1.0 + 1.0)
-            for j, i in enumerate(i for i, ref in enumerate(lines) if ref is None):
-                frame = world.cameras[2].render(scene, j * 1.0)
-                path = layout.semantics("image_2", i)
-                write_rgb(path, frame.rgb)
-                write_semantics(layout, i, path, frame.label, frame.instance)
-                progress.update(1)
+            for summary, counts in _run_jobs(world, jobs, staged.path, semantics, len(lines), progress):
+                if summary is not None:
+                    drives.append(summary)
+                shares.merge(counts)
         write_mapping(layout, lines)
         summary = {
             "generator": "depthseg synth",
