@@ -99,6 +99,24 @@ def homogeneous_pixels(scan: np.ndarray, calib: CameraCalib, camera: int) -> np.
     return out
 
 
+def sparse_depth(scan: np.ndarray, calib: CameraCalib, camera: int = 2) -> np.ndarray:
+    """The scan projected into camera 2 or 3 as :func:`depthseg.geometry.projection.project_velodyne` projects
+    it (points in front of the scanner and the camera, KITTI's ``round(u) - 1`` pixels, nearest point per
+    pixel), in float64 elementwise rather than with a BLAS product, whose threads stall on busy cores.
+
+    Returns:
+        ``[H, W] float32`` depth in metres, 0 where no point landed.
+    """
+    M = calib.velo_to_image(camera)
+    x, y, z = (scan[:, i].astype(np.float64) for i in range(3))
+    u, v, w = (x * M[i, 0] + y * M[i, 1] + z * M[i, 2] + M[i, 3] for i in range(3))
+    front = np.flatnonzero((w > 0) & (x >= 0))
+    u, v, w = u[front], v[front], w[front]
+    cols = np.floor(u / w + 0.5).astype(np.int64) - 1
+    rows = np.floor(v / w + 0.5).astype(np.int64) - 1
+    return depth_map_from_pixels(cols, rows, w.astype(np.float32), calib.image_size)
+
+
 def accumulated_groundtruth(
     pixels: list[np.ndarray], offsets: list[np.ndarray], calib: CameraCalib, dense: np.ndarray, camera: int,
     tolerance: float = 0.03,
@@ -123,7 +141,7 @@ def accumulated_groundtruth(
     M3 = calib.velo_to_image(camera)[:, :3]
     cols, rows, depth = [], [], []
     for uvwx, o in zip(pixels, offsets):
-        shift = (M3 @ o).astype(np.float32)
+        shift = (M3 * o).sum(axis=1).astype(np.float32)
         w = uvwx[:, 2] + shift[2]
         sel = (w > 0) & (uvwx[:, 3] + np.float32(o[0]) >= 0)  # in front of the camera and of the scanner
         w = w[sel]

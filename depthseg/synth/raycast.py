@@ -65,7 +65,9 @@ class CameraGrid(RayGrid):
     def windows(self, lo, hi):
         # the part of each box in front of the image plane z = NEAR: its corners there, and where its edges
         # cross that plane (projection is linear in homogeneous pixels, so edge points interpolate)
-        ph = np.where(_CORNER_BITS[None], hi[:, None, :], lo[:, None, :]) @ self.M3.T  # [N, 8, 3]
+        corners = np.where(_CORNER_BITS[None], hi[:, None, :], lo[:, None, :])  # [N, 8, 3]
+        # elementwise, not a BLAS product: BLAS threads stall when the cores are busy (with --workers)
+        ph = np.stack([(corners * row).sum(axis=2) for row in self.M3], axis=2)
         a, b = ph[:, _EDGES[:, 0]], ph[:, _EDGES[:, 1]]  # [N, 12, 3]
         za, zb = a[..., 2:], b[..., 2:]
         crossing = (za > NEAR) != (zb > NEAR)

@@ -23,11 +23,10 @@ from tqdm import tqdm
 
 from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError
-from depthseg.geometry.projection import project_velodyne
 from depthseg.io.atomic import atomic_write_json
 from depthseg.io.labels import LABELS
 from depthseg.io.staging import StagedDir
-from depthseg.synth.lidar import Lidar, LidarSpec, accumulated_groundtruth, homogeneous_pixels
+from depthseg.synth.lidar import Lidar, LidarSpec, accumulated_groundtruth, homogeneous_pixels, sparse_depth
 from depthseg.synth.render import CameraRenderer
 from depthseg.synth.rig import KITTI_SIZE, SensorRig, make_rig
 from depthseg.synth.scene import Scene, make_scene
@@ -181,7 +180,7 @@ def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
             near = range(k - ACCUMULATE, k + ACCUMULATE + 1)
             offsets = [scene.velo_position(times[j], rig.velo_height) - here for j in near]
             for cam in (2, 3):
-                sparse = project_velodyne(scans[k], calib, rig.size, camera=cam)
+                sparse = sparse_depth(scans[k], calib, cam)
                 write_depth_png(layout.velodyne_raw(split, drive, cam, k), sparse)
                 if cam == 2:
                     lidar_pixels.append(int((sparse > 0).sum()))
@@ -190,7 +189,7 @@ def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
                 write_depth_png(layout.groundtruth(split, drive, cam, k), gt)
         if (drive, k) in semantics:
             write_semantics(layout, semantics[(drive, k)], left_path, frames[2].label, frames[2].instance)
-            upper = upper_scene_mask(project_velodyne(scans[k], calib, rig.size, camera=2))
+            upper = upper_scene_mask(sparse_depth(scans[k], calib, 2))
             shares.add(frames[2].label, upper)
         if progress is not None:
             progress.update(1)
