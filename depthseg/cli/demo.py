@@ -24,9 +24,13 @@ MARKER = "demo.json"  # marks a folder the demo wrote, the only kind --overwrite
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("demo_out"), help="demo folder (default demo_out)")
-    p.add_argument("--drives", type=int, default=3, help="synthetic drives (default 3)")
+    # the world: 25 drives give match-raw's 6:1 drive split 4 validation drives; every frame but a drive's last is
+    # labelled (275 frames); a third of KITTI's size renders in about 34 s of CPU (bench/bench_synth_world.py)
+    p.add_argument("--drives", type=int, default=25, help="synthetic drives (default 25)")
     p.add_argument("--frames-per-drive", type=int, default=12, help="frames a drive (default 12)")
-    p.add_argument("--size", default="1242x375", help="image WIDTHxHEIGHT (default 1242x375, KITTI's)")
+    p.add_argument("--size", default="414x125", help="image WIDTHxHEIGHT (default 414x125, a third of KITTI's)")
+    p.add_argument("--semantics-every", type=int, default=1,
+                   help="one frame in N of the world is labelled (default 1: every frame with a next one)")
     p.add_argument("--seed", type=int, default=0, help="seed of the world and the split (default 0)")
     p.add_argument("--workers", type=int, default=2, help="worker processes for the heavy steps (default 2)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing demo folder")
@@ -38,7 +42,8 @@ def steps(args: argparse.Namespace) -> list[list[str]]:
     w = str(world)
     return [
         ["synth", "--out", w, "--drives", str(args.drives), "--frames-per-drive", str(args.frames_per_drive),
-         "--size", args.size, "--seed", str(args.seed)],
+         "--size", args.size, "--seed", str(args.seed), "--semantics-every", str(args.semantics_every),
+         "--workers", str(args.workers)],
         ["match-raw", "--semantics", f"{w}/data_semantics", "--raw", f"{w}/raw",
          "--mapping", f"{w}/devkit/mapping/train_mapping.txt", "--out", str(data), "--seed", str(args.seed),
          "--depth-annotated", f"{w}/data_depth_annotated", "--dense-depth", f"{w}/dense_depth",

@@ -169,6 +169,14 @@ class _Builder:
     def box(self, x0, y0, z0, x1, y1, z1, label, material, **kw) -> None:
         self.add(BOX, (min(x0, x1), min(y0, y1), z0, max(x0, x1), max(y0, y1), z1), label, material, **kw)
 
+    def long_box(self, x0, y0, z0, x1, y1, z1, label, material, piece: float = 15.0) -> None:
+        """A box along the street cut into pieces of about ``piece`` metres, so that each piece's window on the
+        ray grids stays small (a single 300 m box would be tested against every ray below the horizon)."""
+        n = max(1, int(np.ceil((x1 - x0) / piece)))
+        edges = np.linspace(x0, x1, n + 1)
+        for a, b in zip(edges[:-1], edges[1:]):
+            self.box(a, y0, z0, b, y1, z1, label, material)
+
     def build(self) -> Primitives:
         r = self.rows
         return Primitives(
@@ -325,14 +333,14 @@ def _markings(b: _Builder, rng, st: Street, x0: float, x1: float) -> None:
             b.box(x, -w / 2, 0.0, x + dash, w / 2, 0.01, ROAD, PAINT)
             x += dash + gap
     elif st.centre_line == "solid":
-        b.box(x0, -w / 2, 0.0, x1, w / 2, 0.01, ROAD, PAINT)
+        b.long_box(x0, -w / 2, 0.0, x1, w / 2, 0.01, ROAD, PAINT)
     elif st.centre_line == "double":
         for side in (-1, 1):
-            b.box(x0, side * 0.1, 0.0, x1, side * (0.1 + w), 0.01, ROAD, PAINT)
+            b.long_box(x0, side * 0.1, 0.0, x1, side * (0.1 + w), 0.01, ROAD, PAINT)
     if st.edge_lines:
         for side in (-1, 1):
             y = side * st.lane_width
-            b.box(x0, y - w / 2, 0.0, x1, y + w / 2, 0.01, ROAD, PAINT)
+            b.long_box(x0, y - w / 2, 0.0, x1, y + w / 2, 0.01, ROAD, PAINT)
 
 
 def _meets_after(x_start: float, length: float, closing: float, duration_s: float) -> float:
@@ -370,7 +378,7 @@ def make_scene(rng: np.random.Generator, duration_s: float) -> Scene:
     low_only = {1: (wall_x - 4, wall_x + 22), -1: (fence_x - 3, fence_x + 21)}  # cars keep the wall, fence in view
     _markings(b, rng, st, x0, x1)
     for side in (-1, 1):
-        b.box(x0, side * st.road_half, -1.0, x1, side * st.sidewalk_outer, curb, SIDEWALK,
+        b.long_box(x0, side * st.road_half, -1.0, x1, side * st.sidewalk_outer, curb, SIDEWALK,
               (_vary(rng, asphalt[0], 0.03), asphalt[1], asphalt[2]))
         # buildings, with gaps filled by walls or fences
         x = x0 + rng.uniform(0, 8)
