@@ -3,12 +3,14 @@ cameras, the lidar scan, the depth-completion maps and ground truth, KITTI files
 
 usage: python bench/bench_synth.py [--size 1242x375] [--frames 20] [--drives 1] [--repeats 3]
 
-Prints the median seconds a frame over the repeats and the frames a second.
+Prints the median seconds a frame over the repeats and the frames a second, by the wall clock and by the CPU
+time the process used (on a busy machine the wall clock also counts other processes' turns).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import sys
@@ -31,22 +33,25 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
     size = parse_size(args.size)
-    per_frame = []
+    per_frame, cpu_per_frame = [], []
     for r in range(args.repeats):
         tmp = Path(tempfile.mkdtemp(prefix="bench_synth_"))
         try:
             opts = SynthOptions(out=tmp / "world", drives=args.drives, frames_per_drive=args.frames,
                                 seed=args.seed + r, size=size)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             synthesize(opts)
-            elapsed = time.perf_counter() - t0
+            elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         frames = args.drives * args.frames  # published frames (the few semantics-only frames ride free)
         per_frame.append(elapsed / frames)
-        print(f"run {r + 1}: {frames} frames in {elapsed:.2f} s ({elapsed / frames:.3f} s/frame)")
-    median = statistics.median(per_frame)
-    print(f"size {size[0]}x{size[1]}: median {median:.3f} s/frame, {1.0 / median:.2f} frames/s")
+        cpu_per_frame.append(cpu / frames)
+        print(f"run {r + 1}: {frames} frames in {elapsed:.2f} s ({elapsed / frames:.3f} s/frame, CPU "
+              f"{cpu / frames:.3f} s/frame)")
+    median, cpu = statistics.median(per_frame), statistics.median(cpu_per_frame)
+    print(f"size {size[0]}x{size[1]}: median {median:.3f} s/frame, {1.0 / median:.2f} frames/s; CPU {cpu:.3f} "
+          f"s/frame, {1.0 / cpu:.2f} frames/s; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 
 

@@ -73,6 +73,7 @@ class CameraRenderer:
         ramp = np.linspace(0.0, 1.0, height, dtype=np.float32)[:, None, None]
         sky = (np.array([0.45, 0.62, 0.85]) * (1 - ramp) + np.array([0.78, 0.84, 0.90]) * ramp) * 255.0
         self.sky = sky.astype(np.float32)
+        self.inv_ray_norm = (1.0 / np.sqrt(self.grid.d2)).astype(np.float32)
 
     def render(self, scene: Scene, time_s: float) -> CameraFrame:
         """Render the scene at ``time_s`` seconds into the drive."""
@@ -111,7 +112,8 @@ class CameraRenderer:
         b = np.where(axis == 2, points[1], points[2])
         a = a + offset[pid]
         t = np.where(valid, hits.t, MAX_DEPTH).astype(np.float32)
-        view = np.abs(np.einsum("khw,khw->hw", normals, self.grid.d)) / np.sqrt(self.grid.d2)
+        view = np.abs(np.einsum("khw,khw->hw", normals, self.grid.d))
+        view *= self.inv_ray_norm
         # pixels per metre on the surface (the inverse footprint), for fading out octaves finer than a pixel
         per_metre = np.maximum(view, 0.35) * np.float32(self.focal) / t
         extent = max(float(np.abs(a).max()), float(np.abs(b).max()))
@@ -123,23 +125,28 @@ class CameraRenderer:
             np.multiply(per_metre, np.float32(_FEATURE_TEXELS * cell), out=w)
             w -= 1.0
             np.clip(w, 0.0, 1.0, out=w)
-            if not w.any():
+            rows = np.flatnonzero(w.any(axis=1))
+            if not rows.size:
                 continue
-            mx = a * np.float32(1.0 / cell) + np.float32(57.0 * i)
-            my = b * np.float32(1.0 / cell) + np.float32(31.0 * i)
+            band = slice(rows[0], rows[-1] + 1)  # fine octaves reach only the near surfaces: sample their rows
+            mx = a[band] * np.float32(1.0 / cell) + np.float32(57.0 * i)
+            my = b[band] * np.float32(1.0 / cell) + np.float32(31.0 * i)
             if extent / cell + 60.0 * i > 30000:  # remap keeps coordinates as 16-bit integers: wrap first
                 np.mod(mx, size, out=mx)
                 np.mod(my, size, out=my)
             sample = cv2.remap(self.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
             sample -= 0.5
-            sample *= w
-            tex += sample
-            wsum += w
+            sample *= w[band]
+            tex[band] += sample
+            wsum[band] += w[band]
         tex /= np.maximum(np.sqrt(wsum), 1.0)
         light = 0.62 + 0.38 * np.maximum(np.einsum("khw,k->hw", normals, SUN), 0.0)
         gain = (1.0 + 2.0 * contrast[pid] * tex) * light * 255.0
-        rgb = albedo[pid] * gain[..., None]
-        rgb = np.where((pid == n + 2)[..., None], self.sky, rgb)
-        rgb = np.clip(rgb + 0.5, 0, 255).astype(np.uint8)
+        rgb = albedo[pid]
+        rgb *= gain[..., None]
+        sky = pid == n + 2
+        rgb[sky] = np.broadcast_to(self.sky, rgb.shape)[sky]
+        rgb += 0.5
+        rgb = np.clip(rgb, 0, 255, out=rgb).astype(np.uint8)
         depth = np.where(valid, hits.t, 0).astype(np.float32)
         return CameraFrame(rgb, lab, instance, depth)

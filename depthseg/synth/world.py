@@ -198,7 +198,7 @@ def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
             "median_lidar_pixels": int(np.median(lidar_pixels)) if lidar_pixels else None}
 
 
-_WORKER: dict[str, World] = {}
+_WORKER: dict[str, Any] = {}  # this process's World (and the unpublished drive's scene)
 
 
 def _init_worker(opts: SynthOptions) -> None:
@@ -218,7 +218,9 @@ def _job(kind: str, arg: Any, root: Path, semantics: dict[tuple[int, int], int],
         split = "val" if opts.drives >= 2 and arg == opts.drives else "train"
         return write_drive(world, layout, arg, split, semantics, shares, progress), shares
     # frames of a drive that is not in raw/: the semantics frames behind the empty mapping lines
-    scene = make_scene(drive_rng(opts.seed, opts.drives + 1, 0), lines * 1.0 + 1.0)
+    if "hidden" not in _WORKER:  # one long street, built once a process
+        _WORKER["hidden"] = make_scene(drive_rng(opts.seed, opts.drives + 1, 0), lines * 1.0 + 1.0)
+    scene = _WORKER["hidden"]
     for j, i in arg:
         frame = world.cameras[2].render(scene, j * 1.0)
         path = layout.semantics("image_2", i)
