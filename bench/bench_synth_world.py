@@ -70,6 +70,8 @@ def main() -> int:
           f"{hidden} empty)")
     print(f"match-raw split by drive {args.ratio} (seed {args.seed}): train {len(train)} frames in "
           f"{len(groups) - len(val_drives)} drives, val {len(val)} frames in {len(val_drives)} drives")
+    classes = [len(d["label_ids"]) for d in summary["drives"]]
+    print(f"label ids seen in a drive's left images: {min(classes)} to {max(classes)}")
     shares = summary["class_shares"]
     print(f"class pixel shares over {shares['frames']} labelled frames: whole image | upper scene")
     for name, share in sorted(shares["all"].items(), key=lambda kv: -kv[1]):

@@ -370,11 +370,14 @@ def make_scene(rng: np.random.Generator, duration_s: float) -> Scene:
     asphalt, grass = ASPHALT, FOLIAGE
     curb = st.curb_height
     # places of the items every drive gets (added below); parking stays clear of them so they stay visible
-    bus_x = x_start + rng.uniform(20, 30)
-    wall_x = bus_x + 7 + rng.uniform(0, 5)
+    wall_x, wall_len = x_start + 6 + rng.uniform(0, 6), rng.uniform(12, 20)
+    # the bus stands beyond the wall as seen from the start, which it would hide (its near side is over half-way
+    # from the car to the wall's line)
+    bus_x = 0.8 * (wall_x + wall_len) + 6 + rng.uniform(0, 3)
     fence_x = x_start + 6 + rng.uniform(0, 6)
+    moto_x = x_start + rng.uniform(6, 14)
     truck_x = x_start + ego_speed * duration_s + rng.uniform(12, 20)
-    taken = {1: ((bus_x - 7, bus_x + 7),), -1: ((truck_x - 9, truck_x + 9),)}
+    taken = {1: ((bus_x - 7, bus_x + 7),), -1: ((moto_x - 2, moto_x + 2), (truck_x - 9, truck_x + 9))}
     low_only = {1: (wall_x - 4, wall_x + 22), -1: (fence_x - 3, fence_x + 21)}  # cars keep the wall, fence in view
     _markings(b, rng, st, x0, x1)
     for side in (-1, 1):
@@ -456,12 +459,12 @@ def make_scene(rng: np.random.Generator, duration_s: float) -> Scene:
                  -(st.lane_width + 0.45), BICYCLE, speed, rider=True)
     _two_wheeler(b, rng, x_start + rng.uniform(12, 40), -st.lane_y, MOTORCYCLE, ego_speed + rng.uniform(0.5, 3.0),
                  rider=True)
-    # a fence a little ahead on the right and a wall beyond the bus on the left, at the back of the sidewalk
-    for kind, colour, thick, x, side in ((FENCE, (0.50, 0.42, 0.36), 0.06, fence_x, -1),
-                                         (WALL, (0.60, 0.58, 0.55), 0.3, wall_x, 1)):
+    _vehicle(b, rng, moto_x, -st.parked_y(VEHICLE_WIDTH[MOTORCYCLE]), 2.0, MOTORCYCLE)  # parked on the right
+    # a fence a little ahead on the right and a wall on the left, at the back of the sidewalk
+    for kind, colour, thick, x, length, side in ((FENCE, (0.50, 0.42, 0.36), 0.06, fence_x, rng.uniform(12, 20), -1),
+                                                 (WALL, (0.60, 0.58, 0.55), 0.3, wall_x, wall_len, 1)):
         y = side * (st.sidewalk_outer + 0.2)
-        b.box(x, y, 0.0, x + rng.uniform(12, 20), y + side * thick, rng.uniform(2.2, 2.6), kind,
-              (_vary(rng, colour), 0.35, 0.4))
+        b.box(x, y, 0.0, x + length, y + side * thick, rng.uniform(2.2, 2.6), kind, (_vary(rng, colour), 0.35, 0.4))
     # a truck parked ahead on the right, which the car approaches: taller than the top lidar beam reaches
     _vehicle(b, rng, truck_x, -st.parked_y(VEHICLE_WIDTH[TRUCK]), 9.0, TRUCK)
     # traffic: same direction ahead (never slower than the car), oncoming on the left lane
