@@ -2,11 +2,13 @@
 
 Each drive is its own street (:func:`depthseg.synth.scene.make_scene`) driven at 10 Hz. Every frame writes
 the stereo pair and the Velodyne scan; frames 5 .. n-6 of a drive (as in KITTI Depth Completion) also get
-the projected scan and the accumulated ground truth; a subset of frames becomes KITTI Semantics frames.
-About 29 % of the mapping lines are empty, as in the real devkit: their semantics frames come from a drive
-that is not published in ``raw/``.
+the projected scan and the accumulated ground truth; about one frame in ``semantics_every`` becomes a KITTI
+Semantics frame. About 29 % of the mapping lines are empty, as in the real devkit: their semantics frames come
+from a drive that is not published in ``raw/``. The summary counts each class's pixels in the semantics frames
+of the published drives, over the whole image and the upper scene.
 
-Everything follows from the seed: the same options give the same bytes.
+Everything follows from the seed: the same options give the same bytes, whatever the number of worker
+processes.
 """
 
 from __future__ import annotations
