@@ -1,7 +1,7 @@
 """OpenCV SGBM against the synthetic world's dense ground truth, over random seeds, drives and frames.
 
 usage: python bench/bench_synth_stereo.py [--seeds 20] [--per-seed 3] [--master 777] [--size 1242x375]
-                                          [--disparities 128] [--frames 20]
+                                          [--disparities N] [--frames 20]
 
 For each pair: D1-all (error over 3 px and 5 %) of SGBM with block sizes 3 and 5 in modes SGBM_3WAY and HH
 (P1 = 8 bs^2, P2 = 32 bs^2, uniqueness 10, speckle 100/32, disp12MaxDiff 1, grey images) and of SGBM_3WAY
@@ -24,7 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from depthseg.cli.synth import parse_size  # noqa: E402
-from depthseg.depth.stereo import SGBMParams, fill_background  # noqa: E402
+from depthseg.depth.stereo import SGBMParams, disparities_for_width, fill_background  # noqa: E402
 from depthseg.geometry.disparity import depth_to_disparity  # noqa: E402
 from depthseg.synth.world import FRAME_PERIOD, SynthOptions, World  # noqa: E402
 
@@ -58,11 +58,12 @@ def main() -> int:
     p.add_argument("--per-seed", type=int, default=3, help="random (drive, frame) pairs of each seed")
     p.add_argument("--master", type=int, default=777, help="seed of the seed/drive/frame choice")
     p.add_argument("--size", default="1242x375")
-    p.add_argument("--disparities", type=int, default=128)
+    p.add_argument("--disparities", type=int, default=0,
+                   help="SGBM's range (default: the sgbm source's, 128 at 1242 px wide, scaled with the width)")
     p.add_argument("--frames", type=int, default=20, help="frames per drive (default 20)")
     args = p.parse_args()
     rng = np.random.default_rng(args.master)
-    sgbm = matchers(args.disparities)
+    sgbm = matchers(args.disparities or disparities_for_width(parse_size(args.size)[0]))
     scores: dict[str, list[tuple[float, float, float]]] = {k: [] for k in sgbm}
     for _ in range(args.seeds):
         seed = int(rng.integers(0, 2**31))
