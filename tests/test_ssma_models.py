@@ -212,3 +212,21 @@ def test_bad_arguments_name_the_choices() -> None:
         ssma.adapnet_pp(backbone="vgg16")
     with pytest.raises(ValueError, match="released"):
         ssma.adapnet_pp(backbone="resnet18", rates="huge")
+
+
+def test_stage_two_key_maps_cover_the_experts() -> None:
+    """The engine's init key maps {"encoder.": "rgb_encoder."} / {"encoder.": "depth_encoder."} find every
+    AdapNet++ encoder key in SSMA with the same shape (strict init works)."""
+    with torch.device("meta"):
+        expert = ssma.adapnet_pp(num_classes=19, in_channels=1).state_dict()
+        fused = ssma.ssma(num_classes=19, depth_channels=1).state_dict()
+    encoder_keys = [k for k in expert if k.startswith("encoder.")]
+    assert len(encoder_keys) > 300
+    for prefix in ("rgb_encoder.", "depth_encoder."):
+        for k in encoder_keys:
+            target = prefix + k[len("encoder."):]
+            if prefix == "rgb_encoder." and k == "encoder.body.conv1.weight":
+                assert fused[target].shape[1] == 3  # the RGB expert is a 3-channel AdapNet++
+                continue
+            assert fused[target].shape == expert[k].shape, target
+    assert {k.split(".")[0] for k in fused} == {"rgb_encoder", "depth_encoder", "fusion", "decoder"}
