@@ -72,7 +72,7 @@ class MultiscaleConv2d(nn.Module):
         self.in_channels, self.out_channels, self.rate, self.stride = in_channels, out_channels, rate, stride
         self.split = out_channels // 2
         self.weight = nn.Parameter(torch.empty(out_channels, in_channels, 3, 3))
-        self.bias: nn.Parameter | None = None  # set by BatchNorm folding
+        self.register_parameter("bias", None)  # set by BatchNorm folding (ssma.inference)
         nn.init.kaiming_normal_(self.weight, mode="fan_out", nonlinearity="relu")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
