@@ -32,7 +32,8 @@ class _Segmenter(nn.Module):
 
         Puts it in eval mode, folds every BatchNorm into its convolution (:func:`~ssma.inference.fold_batchnorm`)
         and, with ``channels_last``, stores the weights and runs the forward in channels-last memory format
-        (faster convolutions on CPU). The model is then inference-only: ``train()`` raises. Returns ``self``.
+        (faster convolutions on CPU; SSMA at 384x768, 2 threads: 1.44x faster than as built in
+        ``bench/bench_ssma.py``). The model is then inference-only: ``train()`` raises. Returns ``self``.
         """
         self.eval()
         fold_batchnorm(self)
