@@ -155,7 +155,7 @@ def main() -> int:
         name = key.split(" ")[0]
         model = timed[key][0]
         gflops = flops(name) / 1e9
-        mem = "" if "eager" in key else "{:.0f} ({:+.0f})".format(*peak_memory(name))
+        mem = "" if "eager" in key or "channels-last" in key else "{:.0f} ({:+.0f})".format(*peak_memory(name))
         print(f"| {key} | {ssma.count_parameters(model) / 1e6:.2f} M | {gflops:.1f} | {mem} | {med[key]:.2f} | "
               f"{min(v):.2f} | {med[key] / b_nchw:.2f} | {med[key] / b_cl:.2f} |")
     ratio = med["ssma-r50"] / b_nchw
