@@ -147,7 +147,7 @@ def _plane_fit(depth: np.ndarray, K: np.ndarray, side: int, residual: bool = Fal
     h, w = depth.shape
     fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
     s = _WindowSums(depth, fx, fy, side, squares=residual)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         inv_n = np.divide(np.float32(1.0), s.n)
         mx, my, mw = s.x * inv_n, s.y * inv_n, s.w * inv_n
         cxx = s.xx * inv_n
@@ -191,9 +191,9 @@ def _normals(depth: np.ndarray, K: np.ndarray, side: int, residual: bool = False
     """``[H, W, 3] float32`` unit normals of :func:`_plane_fit`'s planes, NaN where ``bad`` (and the residual)."""
     a, b, c, bad, *res = _plane_fit(depth, K, side, residual)
     normal = np.stack([a, b, c], axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         normal /= np.sqrt(a * a + b * b + c * c)[..., None]
-    normal[bad] = np.nan
+    normal[bad | ~np.isfinite(normal).all(axis=-1)] = np.nan
     return (normal, res[0]) if residual else normal
 
 
@@ -258,7 +258,7 @@ def hha(depth: np.ndarray, K: np.ndarray, params: HHAParams = HHA_DRIVING) -> np
     # height relative to the camera along gravity (up positive): -(P . g) with P = Z (x, y, 1)
     height = -z * (gx[None, :] + gy[:, None] + np.float32(g[2]))
 
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         cos_angle = a * np.float32(g[0])
         cos_angle += b * np.float32(g[1])
         cos_angle += c * np.float32(g[2])
@@ -267,6 +267,7 @@ def hha(depth: np.ndarray, K: np.ndarray, params: HHAParams = HHA_DRIVING) -> np
         c *= c
         a += b
         a += c
+        bad |= ~np.isfinite(a)  # a plane fit so ill-conditioned that its normal overflows float32
         cos_angle /= np.sqrt(a, out=a)
         np.clip(cos_angle, -1.0, 1.0, out=cos_angle)
         angle = np.degrees(np.arccos(cos_angle, out=cos_angle), out=cos_angle)
