@@ -9,12 +9,16 @@
     OUT/semantic/<id>.png           train ids (uint8, 0..18, 255 = ignore)
     OUT/groundtruth/<id>.png        KITTI Depth Completion ground truth (``--depth-annotated``), when it exists
     OUT/dense/<id>.png              full-frame ground-truth depth (``--dense-depth``; the synthetic world has it)
-    OUT/calib/<id>.json             K, P2, P3, baseline, image size, source date/drive/frame
+    OUT/calib/<id>.json             K, P2, P3, baseline, image size, source date/drive/frame (:meth:`read_calib`)
     OUT/depth/<source>/<id>.png     depth maps of a depth source (``depthseg depth``)
     OUT/splits/{train,val}.txt      frame ids, one a line
+    OUT/splits/val_drives.txt       the drives of the val frames, one a line (keep them out of depth training)
+    OUT/splits/fold_<k>/{train,val,val_drives}.txt  drive-grouped k-fold splits (``--folds K``)
     OUT/manifest.json               every frame with its provenance, checks and outcome
 
-``<id>`` is the KITTI Semantics name, e.g. ``000002_10``.
+``<id>`` is the KITTI Semantics name, e.g. ``000002_10`` (``match-raw``), or ``<drive>_<frame>``, e.g.
+``2011_09_26_drive_0001_sync_0000000005`` (``import-dc``, which writes no ``semantic/``). ``add-gt`` adds
+``groundtruth/`` or ``dense/`` to an existing dataset.
 """
 
 from __future__ import annotations
@@ -23,9 +27,22 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from depthseg.data.calib import FrameCalib
 from depthseg.errors import DepthsegError
 
 SPLITS = ("train", "val")
+
+# The optional ground truth folders and the flag that fills each (match-raw, import-dc and add-gt take the same).
+GROUND_TRUTH_FLAGS = {"groundtruth": ("--depth-annotated", "data_depth_annotated"),
+                      "dense": ("--dense-depth", "dense_depth")}
+
+
+def ground_truth_hint(layout: DatasetLayout, kind: str) -> str:
+    """How to add ground truth of ``kind`` to ``layout``'s dataset, for an error message."""
+    flag, folder = GROUND_TRUTH_FLAGS.get(kind, ("--depth-annotated", "data_depth_annotated"))
+    where = "" if (layout.root / kind).is_dir() else f"{layout.root / kind} does not exist; "
+    return (f"{where}add it without losing depth/ with `depthseg add-gt --data {layout.root} {flag} <{folder}>`, "
+            f"or match with {flag}")
 
 
 @dataclass(frozen=True)
@@ -64,6 +81,27 @@ class DatasetLayout:
     def split_file(self, split: str) -> Path:
         return self.root / "splits" / f"{split}.txt"
 
+    def fold_split_file(self, fold: int, split: str) -> Path:
+        """``splits/fold_<k>/<split>.txt`` of ``--folds`` (``split``: train, val or val_drives)."""
+        return self.root / "splits" / f"fold_{fold}" / f"{split}.txt"
+
+    @property
+    def val_drives_file(self) -> Path:
+        return self.root / "splits" / "val_drives.txt"
+
+    def read_val_drives(self) -> list[str]:
+        """The validation drives (``splits/val_drives.txt``): a depth network whose output feeds an evaluation on
+        this dataset must not train on them.
+
+        Raises:
+            DepthsegError: the file is missing (a dataset written before the file existed: rerun its tool).
+        """
+        path = self.val_drives_file
+        if not path.is_file():
+            raise DepthsegError(f"{path}: validation drive list not found (written by match-raw and import-dc; "
+                                f"rerun the tool that wrote {self.root})")
+        return [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
+
     @property
     def manifest(self) -> Path:
         return self.root / "manifest.json"
@@ -82,11 +120,17 @@ class DatasetLayout:
             raise DepthsegError(f"{path}: split {split!r} is empty")
         return ids
 
-    def read_calib(self, frame_id: str) -> dict:
+    def read_calib(self, frame_id: str) -> FrameCalib:
+        """The frame's calibration record (K, baseline, image size, projections, source).
+
+        Raises:
+            DepthsegError: the file is missing, not JSON, or lacks (or garbles) K, baseline or image_size.
+        """
         path = self.calib(frame_id)
         try:
-            return json.loads(path.read_text(encoding="utf-8"))
+            record = json.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise DepthsegError(f"{path}: calibration not found") from None
-        except json.JSONDecodeError as e:
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise DepthsegError(f"{path}: not valid JSON ({e})") from None
+        return FrameCalib.from_dict(record, path)

@@ -1,0 +1,197 @@
+"""Run a trained segmenter on frames: the thin glue between a checkpoint and the evaluation or prediction code.
+
+A :class:`FramePredictor` wraps the model a checkpoint rebuilds (``depthseg.segmentation.build.
+model_from_checkpoint``) and predicts ``[H, W]`` train ids for an RGB image and/or its depth input (from the one
+``depthseg.encodings.depth_input`` function): the image is resized by the training scale (``augment.resize``),
+padded to a multiple of the network's stride, and the logits are cropped back and resized (bilinear) to the
+label's size before the argmax, so scores are always taken at the label's resolution.
+
+:class:`SavedPredictions` is the other predictor: PNGs of train ids written earlier (``evaluate-seg --predictions``).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch.nn import functional as nnf
+
+from depthseg.data.layout import DatasetLayout
+from depthseg.errors import DepthsegError
+from depthseg.io.images import read_rgb
+from depthseg.segmentation.evaluate import PRED_DIR, read_train_ids
+
+STRIDE = 32  # AdapNet++ / SSMA downsample by 16 and their eASPP keeps the size; 32 leaves room for a deeper body
+
+
+class SavedPredictions:
+    """Predictions read from ``FOLDER/<id>.png`` (or ``FOLDER/pred/<id>.png`` of an evaluation folder)."""
+
+    def __init__(self, folder: str | Path) -> None:
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise DepthsegError(f"{folder}: predictions folder not found")
+        self.folder = folder / PRED_DIR if (folder / PRED_DIR).is_dir() else folder
+
+    def __call__(self, layout: DatasetLayout, frame_id: str, shape: tuple[int, int]) -> np.ndarray:
+        path = self.folder / f"{frame_id}.png"
+        if not path.is_file():
+            raise DepthsegError(f"{path}: prediction not found for frame {frame_id}")
+        pred = read_train_ids(path)
+        if pred.shape != tuple(shape):
+            raise DepthsegError(f"{path}: prediction of size {pred.shape[1]}x{pred.shape[0]}, the label is "
+                                f"{shape[1]}x{shape[0]}")
+        return pred
+
+
+MODALITIES = (("rgb",), ("depth",), ("rgb", "depth"))
+
+
+class FramePredictor:
+    """A model in eval mode that maps an image and/or its depth input to train ids.
+
+    Args:
+        model: called with the inputs named by ``modalities`` in that order (AdapNet++ RGB: ``model(rgb)``; the
+            depth expert: ``model(depth)``; SSMA: ``model(rgb, depth)``), returning a dict with ``"out"``
+            ``[B, C, H, W]`` logits or the logits themselves.
+        modalities: ``("rgb",)``, ``("depth",)`` or ``("rgb", "depth")``.
+        encoding: the depth encoding the model was trained with (a ``depthseg.encodings.DepthEncoding``), needed
+            when ``"depth"`` is a modality.
+        normalize_rgb: ``[H,W,3] uint8 -> [3,H,W] float32``, the training dataset's RGB normalisation (default:
+            ``depthseg.encodings.normalise_rgb``, ImageNet statistics).
+        device: where to run it.
+        scale: the network sees the image resized by this factor (a model trained on downscaled frames); its
+            logits are resized back (bilinear) before the argmax, depth maps are resized with nearest resampling.
+    """
+
+    def __init__(self, model: torch.nn.Module, modalities: tuple[str, ...] = ("rgb",), encoding=None,
+                 normalize_rgb=None, device: torch.device | str = "cpu", scale: float = 1.0) -> None:
+        if not scale > 0:
+            raise ValueError(f"scale must be > 0, got {scale}")
+        self.scale = float(scale)
+        if tuple(modalities) not in MODALITIES:
+            raise ValueError(f"modalities {modalities!r}: expected one of {MODALITIES}")
+        if "depth" in modalities and encoding is None:
+            raise ValueError("a depth model needs its depth encoding")
+        self.model = model.to(device).eval()
+        self.modalities = tuple(modalities)
+        self.encoding = encoding
+        if normalize_rgb is None and "rgb" in modalities:
+            from depthseg.encodings import normalise_rgb as normalize_rgb
+        self.normalize_rgb = normalize_rgb
+        self.device = torch.device(device)
+        self.info: dict = {}  # what the checkpoint says about the model (load_segmenter fills it)
+
+    @property
+    def needs_depth(self) -> bool:
+        return "depth" in self.modalities
+
+    @property
+    def encoding_name(self) -> str | None:
+        return None if self.encoding is None else str(getattr(self.encoding, "name", self.encoding))
+
+    @torch.no_grad()
+    def predict(self, rgb: np.ndarray, depth: np.ndarray | None = None,
+                shape: tuple[int, int] | None = None) -> np.ndarray:
+        """``rgb [H,W,3] uint8`` and ``depth [C,H,W] float32`` (the encoded input, for a depth model) ->
+        ``[H,W] uint8`` train ids at the image's size (or ``shape``, nearest)."""
+        inputs = []
+        if "rgb" in self.modalities:
+            inputs.append(torch.as_tensor(np.asarray(self.normalize_rgb(rgb), np.float32)))
+        if self.needs_depth:
+            if depth is None:
+                raise DepthsegError(f"the model needs a {self.encoding_name} depth input (pass --depth)")
+            inputs.append(torch.as_tensor(np.asarray(depth, np.float32)))
+        H, W = rgb.shape[:2]
+        h, w = self.input_size((H, W))
+        if (h, w) != (H, W):
+            resized = []
+            for name, t in zip(self.modalities, inputs):
+                if name == "rgb":
+                    t = nnf.interpolate(t[None], size=(h, w), mode="bilinear", align_corners=False)[0]
+                elif t.shape[-2:] != (h, w):  # a depth input at the image size: nearest
+                    t = nnf.interpolate(t[None], size=(h, w), mode="nearest")[0]
+                resized.append(t)
+            inputs = resized
+        ph, pw = -h % STRIDE, -w % STRIDE
+        batch = [nnf.pad(t[None].to(self.device), (0, pw, 0, ph), mode="replicate") for t in inputs]
+        out = self.model(*batch)
+        logits = (out["out"] if isinstance(out, dict) else out)[:, :, :h, :w]
+        target = tuple(shape) if shape is not None else (H, W)
+        if logits.shape[-2:] != target:
+            logits = nnf.interpolate(logits.float(), size=target, mode="bilinear", align_corners=False)
+        return logits[0].argmax(0).to(torch.uint8).cpu().numpy()
+
+    def input_size(self, size: tuple[int, int]) -> tuple[int, int]:
+        """``(H, W)`` the network sees for an image of ``size``."""
+        return (max(1, round(size[0] * self.scale)), max(1, round(size[1] * self.scale)))
+
+    def encode_depth(self, depth: np.ndarray, K: np.ndarray | None) -> np.ndarray:
+        """``[C,H,W]`` network input of a depth map (``[H,W]`` metres) outside a dataset (``depthseg predict``)."""
+        from depthseg.encodings import encode_depth
+
+        return encode_depth(depth, K, self.encoding)
+
+    def __call__(self, layout: DatasetLayout, frame_id: str, shape: tuple[int, int],
+                 depth_source: str | None = None) -> np.ndarray:
+        """A dataset frame's prediction at the label's ``shape`` (the evaluation's predictor)."""
+        rgb = read_rgb(layout.image_2(frame_id))
+        depth = None
+        if self.needs_depth:
+            if depth_source is None:
+                raise DepthsegError(f"the model takes {self.encoding_name} depth: pass --depth SOURCE (a folder "
+                                    f"under {layout.root / 'depth'})")
+            from depthseg.encodings import depth_input
+
+            warp = None
+            if self.scale != 1.0:
+                warp = functools.partial(_resize_depth, size=self.input_size(rgb.shape[:2]))
+            depth = depth_input(layout, frame_id, depth_source, self.encoding, warp=warp)
+        return self.predict(rgb, depth, shape)
+
+
+def _resize_depth(depth: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest resize of a (filled) depth map to ``size`` (H, W), with K scaled alike (a depth_input warp)."""
+    H, W = depth.shape
+    out = cv2.resize(depth, (size[1], size[0]), interpolation=cv2.INTER_NEAREST)
+    K = np.array(K, np.float64)
+    K[0] *= size[1] / W
+    K[1] *= size[0] / H
+    return out, K
+
+
+MODALITY_INPUTS = {"rgb": ("rgb",), "depth": ("depth",), "rgbd": ("rgb", "depth")}
+
+
+def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> FramePredictor:
+    """Rebuild a trained segmenter from a ``train-seg`` checkpoint
+    (``depthseg.segmentation.build.model_from_checkpoint``).
+
+    The segmenter reads what the config says (``rgb``, ``depth``, ``rgbd``), with the config's depth encoding and
+    at the config's ``augment.resize`` scale; ``info`` holds what the evaluation records (step, architecture,
+    modality, the trained depth source, the training data and split).
+
+    Raises:
+        DepthsegError: the checkpoint is missing or not a segmentation checkpoint.
+    """
+    path = Path(checkpoint)
+    if not path.is_file():
+        raise DepthsegError(f"{path}: checkpoint not found")
+    try:
+        from depthseg.segmentation.build import model_from_checkpoint
+    except ImportError as e:  # the segmentation training code is not in this tree
+        raise DepthsegError(f"{path}: this build has no segmentation model builder ({e})") from None
+    built = model_from_checkpoint(path, device=device)
+    cfg = built.config
+    inputs = MODALITY_INPUTS[built.modality]
+    segmenter = FramePredictor(built.model, modalities=inputs, encoding=built.encoding if "depth" in inputs else None,
+                          device=device, scale=cfg.augment.resize)
+    segmenter.info = {"step": built.step, "arch": cfg.model.arch, "modality": built.modality,
+                      "backbone": cfg.model.backbone, "depth_source": built.depth_source or None,
+                      "encoding": segmenter.encoding_name,
+                      "encoding_description": built.encoding.describe() if "depth" in inputs else None,
+                      "resize": cfg.augment.resize, "data": cfg.data.root, "train_split": cfg.data.train_split}
+    return segmenter
