@@ -145,7 +145,7 @@ def test_import_cityscapes_tiny_tree(tmp_path):
     labels = read_train_ids(layout.semantic(fid))
     assert labels[-1, 0] == 0 and labels[5, 0] == 13 and labels[0, 0] == 255
     calib = layout.read_calib(fid)
-    assert calib["image_size"] == [64, 32] and calib["baseline"] == 0.2 and calib["camera_height"] == 1.22
+    assert calib.image_size == (64, 32) and calib.baseline == 0.2 and calib.source.details["camera_height"] == 1.22
     depth = read_depth_png(layout.depth("cityscapes", fid))
     np.testing.assert_allclose(depth[5, 5], 2000 * 0.2 / 20, atol=1 / 256)
     assert depth[0, 0] == 0 and depth[1, 1] == 0  # invalid, and beyond 300 m
@@ -158,7 +158,7 @@ def test_import_cityscapes_tiny_tree(tmp_path):
     assert cli.main(["import-cityscapes", "--root", str(cs), "--out", str(out)]) == 2
     assert cli.main(["import-cityscapes", "--root", str(cs), "--out", str(out), "--overwrite", "--width", "32"]) == 0
     calib = DatasetLayout(out).read_calib(fid)
-    assert calib["image_size"] == [32, 16] and calib["K"][0][0] == 1000.0
+    assert calib.image_size == (32, 16) and calib.K[0, 0] == 1000.0
 
 
 def test_import_cityscapes_missing_file_names_it(tmp_path, capsys):

@@ -9,11 +9,13 @@ Reads, per split (``train``, ``val``) and city::
 
 and writes the layout of :mod:`depthseg.data.layout` with ``<id>`` = ``<city>_<seq>_<frame>``:
 ``image_2/`` (RGB), ``semantic/`` (train ids from the label ids, 255 ignore), ``calib/`` (K, baseline, image size,
-camera height, source), ``depth/cityscapes/`` (depth = baseline * fx / d, KITTI depth PNG; depth beyond
+source), ``depth/cityscapes/`` (depth = baseline * fx / d, KITTI depth PNG; depth beyond
 ``max_depth`` dropped, as is common practice at 300 m) with a ``source.json`` like an external source's,
-``splits/{train,val}.txt`` and ``manifest.json``. ``--width`` resizes everything (image bilinear, labels and depth
-nearest, K scaled), e.g. 1024 for half resolution. The output is staged and published in one rename
-(:class:`depthseg.io.staging.StagedDir`); an existing output is replaced only with ``overwrite``.
+``splits/{train,val}.txt`` and ``manifest.json``. The camera height (the camera JSON's ``extrinsic.z``) is kept in
+the calibration's ``source`` record (``camera_height``), for ``depth.hha_camera_height``. ``--width`` resizes
+everything (image bilinear, labels and depth nearest, K scaled), e.g. 1024 for half resolution. The output is
+staged and published in one rename (:class:`depthseg.io.staging.StagedDir`); an existing output is replaced only
+with ``overwrite``.
 """
 
 from __future__ import annotations
@@ -196,6 +198,6 @@ def _write_frame(stage: Path, f: CityscapesFrame, width: int, max_depth: float) 
     write_depth_png(stage / "depth" / DEPTH_SOURCE / f"{frame_id}.png", depth)
     atomic_write_json(stage / "calib" / f"{frame_id}.json", {
         "K": K.tolist(), "baseline": baseline, "image_size": [int(rgb.shape[1]), int(rgb.shape[0])],
-        "camera_height": height, "source": {"dataset": "cityscapes", "split": f.split, "city": f.city,
-                                            "image": f.image.name}})
+        "source": {"dataset": "cityscapes", "split": f.split, "city": f.city, "image": f.image.name,
+                   "camera_height": height}})
     return frame_id

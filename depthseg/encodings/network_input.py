@@ -21,14 +21,9 @@ from depthseg.io.depth_png import read_depth_png
 Warp = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
-def frame_intrinsics(layout: DatasetLayout, frame_id: str, calib: dict | None = None) -> np.ndarray:
-    """``[3, 3] float64`` K of a frame's left camera from ``calib/<id>.json`` (or its already read ``calib``)."""
-    calib = layout.read_calib(frame_id) if calib is None else calib
-    try:
-        K = np.asarray(calib["K"], dtype=np.float64).reshape(3, 3)
-    except (KeyError, TypeError, ValueError) as e:
-        raise DepthsegError(f"{layout.calib(frame_id)}: needs K, a 3x3 matrix ({e})") from None
-    return K
+def frame_intrinsics(layout: DatasetLayout, frame_id: str) -> np.ndarray:
+    """``[3, 3] float64`` K of a frame's left camera from ``calib/<id>.json`` (a copy: the record is read-only)."""
+    return np.array(layout.read_calib(frame_id).K, dtype=np.float64)
 
 
 def read_source_depth(layout: DatasetLayout, source: str, frame_id: str) -> np.ndarray:
@@ -76,10 +71,10 @@ def depth_input(layout: DatasetLayout | str | Path, frame_id: str, source: str,
     if isinstance(encoding, str):
         encoding = DepthEncoding(name=encoding)  # type: ignore[arg-type]
     depth = read_source_depth(layout, source, frame_id)
-    calib = layout.read_calib(frame_id)
-    K = frame_intrinsics(layout, frame_id, calib)
-    size = calib.get("image_size")
-    if size is not None and tuple(size) != (depth.shape[1], depth.shape[0]):
+    calib = layout.read_calib(frame_id)  # checks K, baseline and image_size
+    K = np.array(calib.K, dtype=np.float64)
+    size = calib.image_size
+    if tuple(size) != (depth.shape[1], depth.shape[0]):
         raise DepthsegError(f"{layout.depth(source, frame_id)}: size {depth.shape[1]}x{depth.shape[0]} differs "
                             f"from the calibration's image_size {size[0]}x{size[1]}")
     filled = prepare(depth, encoding)
