@@ -1,8 +1,8 @@
-# Stage 1 CPU preset on the synthetic world (`make demo` writes demo_out/rgbd): AdapNet++ on RGB, a slim ResNet-18 (width 0.25),
-# ~128x416 inputs, a few hundred steps. A complete config: every key is listed (adapnet_depth_synth.yaml and
-# ssma_synth.yaml take it as their base).
+# Stage 1 CPU preset on the synthetic world (`make demo` writes demo_out/rgbd): AdapNet++ on RGB, a slim
+# ResNet-18 (width 0.25), ~128x416 inputs, 100 steps (3 min 44 s on the shared 2-core machine at load 3 to 5,
+# val/miou 0.31). A complete config: every key is listed (the other *_synth.yaml files take it as their base).
 train:
-  steps: 200
+  steps: 100
   epochs: 1
   batch_size: 2
   lr: 0.002
@@ -28,9 +28,9 @@ train:
   seed: 0
   workers: 1
   output_dir: runs/adapnet_rgb_synth
-  checkpoint_every: 100
+  checkpoint_every: 50
   keep_last: 1
-  val_every: 100
+  val_every: 50
   monitor: val/miou          # checkpoints/best.pt: the best validation mIoU
   monitor_mode: max
   log_every: 10

@@ -2,7 +2,7 @@
 # adapnet_rgb_synth.yaml and adapnet_depth_synth.yaml), experts frozen as in the released code.
 base: adapnet_rgb_synth.yaml
 train:
-  steps: 150
+  steps: 100
   lr: 0.001
   output_dir: runs/ssma_synth
 model:
