@@ -1,76 +1,110 @@
-"""Run the pipeline end to end on the synthetic default world, with the same commands a user runs on KITTI:
+"""Run the paper's experiment end to end on a synthetic world, with the same commands a user runs on KITTI:
 
-  1. depthseg synth            a synthetic world in KITTI's on-disk layout (raw, semantics, depth completion)
-  2. depthseg match-raw        KITTI Semantics x KITTI Raw -> RGB-D dataset with a train/val split
-  3. depthseg depth            stereo (sgbm) and lidar completion (ipbasic) depth maps
-  4. depthseg evaluate-depth   both sources against full-frame and lidar ground truth: whole, lower, upper scene
+  synth -> match-raw -> depth sgbm, ipbasic -> train-depth (SCADC) -> depth scadc -> evaluate-depth ->
+  train-seg (AdapNet++ RGB, the depth expert, SSMA RGB + SCADC depth) -> evaluate-seg -> compare
 
-Everything goes under --out; each step prints the command it runs.
+Everything goes under --out (default runs/demo): report.md with its figures, summary.json, one evaluation folder
+per model in eval/<model>/, the dataset in rgbd/ and the trainings in train/. Each stage prints the command it
+runs and its seconds. A rerun continues where a stopped one ended (finished stages are skipped, an interrupted
+training resumes); --overwrite starts again.
+
+Presets: default (at most about ten minutes on two CPU cores), --quick (about a minute; a smoke test),
+--full (SCADC, IP-Basic and SGBM depth, three seeds each, mean +- std; about an hour).
 """
 
 from __future__ import annotations
 
 import argparse
-import shlex
+import dataclasses
 import shutil
+import time
 from pathlib import Path
 
 from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_json
 
-HELP = "run synth -> match-raw -> depth -> evaluate-depth on a synthetic world"
+HELP = "run the paper's experiment on a synthetic world: depth, SCADC, segmenters, comparison report"
 MARKER = "demo.json"  # marks a folder the demo wrote, the only kind --overwrite replaces
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=Path, default=Path("demo_out"), help="demo folder (default demo_out)")
-    p.add_argument("--drives", type=int, default=3, help="synthetic drives (default 3)")
-    p.add_argument("--frames-per-drive", type=int, default=12, help="frames a drive (default 12)")
-    p.add_argument("--size", default="1242x375", help="image WIDTHxHEIGHT (default 1242x375, KITTI's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the world and the split (default 0)")
+    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="demo folder (default runs/demo)")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="a tiny world and a few steps (about a minute)")
+    size.add_argument("--full", action="store_true", help="every depth source, three seeds (about an hour)")
+    p.add_argument("--drives", type=int, default=None, help="synthetic drives (default: the preset's)")
+    p.add_argument("--frames-per-drive", type=int, default=None, help="frames a drive (default: the preset's)")
+    p.add_argument("--size", default=None, help="image WIDTHxHEIGHT (default: the preset's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the world, the split and the trainings (default 0)")
     p.add_argument("--workers", type=int, default=2, help="worker processes for the heavy steps (default 2)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing demo folder")
+    p.add_argument("--overwrite", action="store_true", help="start again: replace an existing demo folder")
 
 
-def steps(args: argparse.Namespace) -> list[list[str]]:
-    """The demo's commands, as argument lists of ``depthseg``."""
-    world, data = args.out / "world", args.out / "rgbd"
-    w = str(world)
-    return [
-        ["synth", "--out", w, "--drives", str(args.drives), "--frames-per-drive", str(args.frames_per_drive),
-         "--size", args.size, "--seed", str(args.seed)],
-        ["match-raw", "--semantics", f"{w}/data_semantics", "--raw", f"{w}/raw",
-         "--mapping", f"{w}/devkit/mapping/train_mapping.txt", "--out", str(data), "--seed", str(args.seed),
-         "--depth-annotated", f"{w}/data_depth_annotated", "--dense-depth", f"{w}/dense_depth",
-         "--workers", str(args.workers)],
-        ["depth", "--data", str(data), "--source", "sgbm", "--workers", str(args.workers)],
-        ["depth", "--data", str(data), "--source", "ipbasic", "--workers", str(args.workers)],
-        ["evaluate-depth", "--data", str(data), "--source", "sgbm", "--source", "ipbasic", "--gt", "dense",
-         "--split", "all"],
-        ["evaluate-depth", "--data", str(data), "--source", "sgbm", "--source", "ipbasic", "--gt", "groundtruth",
-         "--split", "all"],
-    ]
+def _preset(args: argparse.Namespace):
+    from depthseg.pipeline.demo import PRESETS
+
+    name = "quick" if args.quick else "full" if args.full else "default"
+    preset = PRESETS[name]
+    changes = {k: v for k, v in (("drives", args.drives), ("frames_per_drive", args.frames_per_drive),
+                                 ("size", args.size)) if v is not None}
+    if name == "full":
+        preset = dataclasses.replace(preset, seeds=tuple(args.seed + i for i in range(len(preset.seeds))))
+    else:
+        preset = dataclasses.replace(preset, seeds=(args.seed,))
+    return name, dataclasses.replace(preset, **changes)
 
 
-def run(args: argparse.Namespace) -> int:
-    from depthseg.cli import main  # the same entry point a user types
-
-    out: Path = args.out
+def _prepare(out: Path, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise DepthsegError(f"{out}: demo path exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
-        if not args.overwrite:
-            raise DepthsegError(f"{out}: demo folder exists and is not empty; pass --overwrite to replace it")
         if not (out / MARKER).is_file():
-            raise DepthsegError(f"{out}: not a demo folder (no {MARKER}); refusing to replace it even with "
-                                f"--overwrite")
-        shutil.rmtree(out)
+            raise DepthsegError(f"{out}: not a demo folder (no {MARKER}); refusing to use or replace it")
+        if overwrite:
+            print(f"--overwrite: removing the earlier demo in {out}", flush=True)
+            shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / MARKER, {"command": "depthseg demo", "steps": [["depthseg", *a] for a in steps(args)]})
-    for i, argv in enumerate(steps(args), start=1):
-        print(f"\n[demo {i}/{len(steps(args))}] depthseg {shlex.join(argv)}", flush=True)
-        status = main(argv)
-        if status != 0:
-            raise DepthsegError(f"step {i} (depthseg {argv[0]}) failed with exit status {status}")
-    print(f"\ndemo finished: dataset in {out / 'rgbd'}, depth results and figures in {out / 'rgbd' / 'eval'}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from depthseg.pipeline.demo import demo_stages
+    from depthseg.pipeline.stages import Pipeline
+    from depthseg.pipeline.summary import build_summary, write_summary
+
+    if args.workers < 1:
+        raise DepthsegError(f"--workers must be at least 1, got {args.workers}")
+    name, preset = _preset(args)
+    out: Path = args.out
+    _prepare(out, args.overwrite)
+    stages = demo_stages(out, preset, args.seed, args.workers)
+    atomic_write_json(out / MARKER, {"command": "depthseg demo", "preset": name,
+                                     "preset_values": dataclasses.asdict(preset),
+                                     "stages": [["depthseg", *s.command()] for s in stages]})
+    pipeline = Pipeline(stages, out / "stages", "demo")
+    t0 = time.perf_counter()
+    pipeline.run()
+    seconds = pipeline.seconds()
+    from depthseg.data.layout import DatasetLayout
+
+    layout = DatasetLayout(out / "rgbd")
+    world = {"drives": preset.drives, "frames_per_drive": preset.frames_per_drive, "size": preset.size,
+             "semantics_every": preset.semantics_every, "train_frames": len(layout.read_split("train")),
+             "val_frames": len(layout.read_split("val"))}
+    budget = {"scadc": preset.scadc_steps, "adapnet_rgb": preset.rgb_steps, "depth expert": preset.depth_steps,
+              "ssma": preset.ssma_steps}
+    summary = build_summary(out, preset=name, seed=args.seed, seeds=preset.seeds, world=world, budget=budget,
+                            seconds=seconds)
+    write_summary(out, summary)
+    _print_table(summary)
+    print(f"\ndemo finished in {time.perf_counter() - t0:.0f} s (all stages: {summary['seconds']['total']:.0f} s): "
+          f"{out / 'report.md'}, {out / 'summary.json'}", flush=True)
     return 0
+
+
+def _print_table(summary: dict) -> None:
+    print("\nmodel            depth     mIoU   upper   lower  (validation drives, percent)")
+    for model, m in summary["models"].items():
+        def p(v):
+            return "    -" if v is None else f"{100 * v:6.2f}"
+
+        print(f"{model:<16} {(m['depth'] or 'none'):<8} {p(m['miou'])} {p(m['miou_upper'])} {p(m['miou_lower'])}")
