@@ -77,8 +77,10 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
               outputs=(world,), what="a synthetic world in KITTI's layout"),
         Stage("match-raw", ("match-raw", "--semantics", f"{w}/data_semantics", "--raw", f"{w}/raw", "--mapping",
                             f"{w}/devkit/mapping/train_mapping.txt", "--out", d, "--seed", str(seed),
-                            "--depth-annotated", f"{w}/data_depth_annotated", "--dense-depth", f"{w}/dense_depth",
-                            "--workers", str(workers)),
+                            "--dense-depth", f"{w}/dense_depth", "--workers", str(workers),
+                            # KITTI Depth Completion's folders hold frames 5..n-6 of a drive (none when n < 11)
+                            *(("--depth-annotated", f"{w}/data_depth_annotated")
+                              if preset.frames_per_drive >= 11 else ())),
               outputs=(data,), after=("synth",), what="KITTI Semantics x KITTI Raw -> RGB-D dataset, split by drive"),
         Stage("depth-sgbm", ("depth", "--data", d, "--source", "sgbm", "--workers", str(workers)),
               outputs=(data / "depth" / "sgbm",), after=("match-raw",), continues=True, what="stereo depth"),

@@ -91,7 +91,10 @@ Runner = Callable[[Stage, list[str]], int]
 def run_in_process(stage: Stage, argv: list[str]) -> int:  # noqa: ARG001
     from depthseg.cli import main
 
-    return main(argv)
+    try:
+        return main(argv)
+    except SystemExit as e:  # argparse rejected the command line (it printed why)
+        return e.code if isinstance(e.code, int) else 2
 
 
 def torchrun_runner(nproc_per_node: int) -> Runner:
