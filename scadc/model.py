@@ -170,16 +170,16 @@ class SCADC(nn.Module):
             raise ValueError(f"SCADC: stereo, lidar and sparse must all be [B,1,H,W]; got {tuple(stereo.shape)}, "
                              f"{tuple(lidar.shape)}, {tuple(sparse.shape)}")
         H, W = stereo.shape[-2:]
-        ph, pw = (-H) % 4, (-W) % 4
-        if ph or pw:
-            stereo = F.pad(stereo, (0, pw, 0, ph), mode="replicate")
-            lidar = F.pad(lidar, (0, pw, 0, ph), mode="replicate")
-            sparse = F.pad(sparse, (0, pw, 0, ph))
+        if isinstance(H, int) and H % 4 == 0 and W % 4 == 0:  # eager and already aligned: no copies
+            return self._forward(stereo, lidar, sparse)
+        # no branch on the padding amounts, so that torch.export keeps H and W symbolic (ONNX, dynamic sizes)
+        ph, pw = (4 - H % 4) % 4, (4 - W % 4) % 4
+        stereo = F.pad(stereo, (0, pw, 0, ph), mode="replicate")
+        lidar = F.pad(lidar, (0, pw, 0, ph), mode="replicate")
+        sparse = F.pad(sparse, (0, pw, 0, ph))
         out = self._forward(stereo, lidar, sparse)
-        if ph or pw:
-            out = SCADCOutput(out.depth[..., :H, :W], tuple(s[..., :H, :W] for s in out.stages),
-                              out.confidence[..., :H, :W], out.fused[..., :H, :W])
-        return out
+        return SCADCOutput(out.depth[..., :H, :W], tuple(s[..., :H, :W] for s in out.stages),
+                           out.confidence[..., :H, :W], out.fused[..., :H, :W])
 
     def _forward(self, stereo: torch.Tensor, lidar: torch.Tensor, sparse: torch.Tensor) -> SCADCOutput:
         mask = (sparse > 0).to(sparse.dtype)

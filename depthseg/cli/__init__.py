@@ -12,7 +12,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from depthseg.cli import demo, depth, evaluate_depth, match_raw, synth, train_toy
+from depthseg.cli import demo, depth, evaluate_depth, match_raw, synth, train_depth, train_toy
 from depthseg.errors import DepthsegError
 
 COMMANDS = {
@@ -21,6 +21,7 @@ COMMANDS = {
     "depth": depth,
     "evaluate-depth": evaluate_depth,
     "train-toy": train_toy,
+    "train-depth": train_depth,
     "demo": demo,
 }
 

@@ -6,6 +6,9 @@ sources (spec NAME[:ARG][?KEY=VALUE&...]):
                             colour=0|1, num_disparities, block_size, ...)
   ipbasic                   IP-Basic completion of velodyne_raw (method=fast|multiscale, extrapolate, blur)
   external:DIR              DIR/<id>.png maps from elsewhere (kind=depth|disparity|auto, name=FOLDER)
+  scadc?checkpoint=PATH     SCADC fusion of two sources' maps (train-depth checkpoint, or official=PATH for the
+                            released weights; stereo=NAME, lidar=NAME, name=FOLDER); also writes
+                            depth/<name>-confidence/ (16-bit PNG, M_lidar = value / 65535)
 
 example:
   depthseg depth --data kitti_rgbd --source sgbm --workers 2
@@ -42,8 +45,8 @@ def run(args: argparse.Namespace) -> int:
     if args.name is not None:
         check_folder_name(args.name)
         parsed = SourceSpec.parse(spec)
-        if parsed.name != "external":
-            raise DepthsegError(f"--name applies to external sources only (got {parsed.name!r})")
+        if parsed.name not in ("external", "scadc"):
+            raise DepthsegError(f"--name applies to external and scadc sources only (got {parsed.name!r})")
         spec = f"{spec}{'&' if '?' in spec else '?'}name={args.name}"
     source = build_source(spec)
     layout = DatasetLayout(args.data)

@@ -94,5 +94,8 @@ def run(args: argparse.Namespace) -> int:
             focal, baseline = frame_calib(layout, fid)
             preds = {s: fill_holes(p, focal, baseline) for s, p in preds.items()}
         depth_figure(out / "figures" / f"{fid}.png", f"{fid} ({args.gt})", read_rgb(layout.image_2(fid)), gt, preds)
+    from depthseg.depth.confidence import report_confidence  # SCADC's confidence maps, when a source has them
+
+    report_confidence(layout, sources, result["frames"], out)
     print(f"wrote {metrics_path} and {min(len(result['frames']), max(0, args.figures))} figures in {out / 'figures'}")
     return 0

@@ -127,6 +127,7 @@ def _one(root: Path, source: DepthSource, frame_id: str) -> str:
     frame = load_frame(layout, frame_id, inputs=source.requires, right=source.needs_right_image,
                        lidar=source.needs_lidar)
     write_depth_png(layout.depth(source.name, frame_id), source(frame))
+    source.write_extras(layout, frame_id)
     return frame_id
 
 

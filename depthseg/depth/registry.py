@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from depthseg.depth.external import ExternalSource
 from depthseg.depth.ipbasic_source import IPBasicSource
+from depthseg.depth.scadc_source import ScadcSource
 from depthseg.depth.source import DepthSource, SourceSpec
 from depthseg.depth.stereo import SGBMSource
 from depthseg.errors import DepthsegError
@@ -23,7 +24,7 @@ def register(cls: type[DepthSource]) -> type[DepthSource]:
     return cls
 
 
-for _cls in (SGBMSource, IPBasicSource, ExternalSource):
+for _cls in (SGBMSource, IPBasicSource, ExternalSource, ScadcSource):
     register(_cls)
 
 

@@ -156,6 +156,10 @@ class DepthSource(ABC):
         """The settings that produced the maps, for provenance (JSON-ready)."""
         return {"kind": self.kind}
 
+    def write_extras(self, layout: Any, frame_id: str) -> None:
+        """Write side outputs of the frame just computed (SCADC: its confidence map); nothing by default."""
+        return None
+
     def __call__(self, frame: Frame) -> np.ndarray:
         if self.needs_right_image and frame.rgb_right is None:
             raise DepthsegError(f"frame {frame.frame_id}: source {self.name!r} needs image_3 (right image)")

@@ -1,0 +1,62 @@
+# SCADC CPU preset for the synthetic world (depthseg train-depth): learns in a few minutes on 2 cores.
+# Deviations from the released network, both needed to train in minutes (see the README's SCADC section):
+# residual heads (start at the fused input D_f) and a one-channel sigmoid confidence with the sparsity normaliser.
+train:
+  steps: 240
+  epochs: 1
+  batch_size: 4
+  lr: 0.001
+  optimizer: sgd
+  momentum: 0.9
+  nesterov: false
+  weight_decay: 0.0005
+  betas: [0.9, 0.999]
+  eps: 1.0e-08
+  schedule: constant
+  poly_power: 0.9
+  step_gamma: 0.9
+  step_every: 0
+  step_every_epochs: 0
+  warmup_steps: 0
+  warmup_factor: 0.001
+  grad_clip: 0.0
+  amp: none
+  sync_bn: false
+  find_unused_parameters: false
+  device: cpu
+  deterministic: false
+  seed: 0
+  workers: 0
+  output_dir: runs/scadc_synth
+  checkpoint_every: 0
+  keep_last: 1
+  val_every: 120
+  log_every: 20
+  tensorboard: false
+  progress: true
+model:
+  width: 16
+  apc_width: 16
+  stages: 3
+  sparsity_normalised: true
+  confidence: sigmoid
+  confidence_prior: 0.5
+  residual_heads: true
+  guide_sigma: 0.85
+  confidence_loss: all
+data:
+  root: demo_out/rgbd
+  stereo: sgbm
+  lidar: ipbasic
+  target: dense             # the synthetic world has full-frame ground truth
+  train_split: train
+  val_split: val
+  resize: [128, 416]        # whole frames, resized (nearest)
+  crop: [128, 416]
+  crop_anchor: bottom-centre
+  scale_min: 1.0
+  scale_max: 1.25
+  rotate_deg: 0.0
+  flip: true
+  max_input_depth: 0.0
+  max_frames: 0

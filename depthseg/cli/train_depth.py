@@ -1,0 +1,30 @@
+"""Train SCADC depth completion (stereo + lidar completion + sparse lidar -> depth) with the training engine.
+
+The inputs are depth maps already in the dataset (``depthseg depth --source sgbm`` and ``--source ipbasic``, or
+imported ones), named by ``data.stereo`` and ``data.lidar``. Training frames of drives listed in the dataset's
+``splits/val_drives.txt`` are left out. Exit status: 0 when finished, 130/143 after a clean checkpoint on
+SIGINT/SIGTERM (continue with --resume auto), 2 on a user error or a non-finite loss.
+
+examples:
+  depthseg train-depth --config configs/scadc_synth.yaml data.root=demo_out/rgbd train.output_dir=runs/scadc
+  depthseg train-depth --config configs/scadc_kitti.yaml --resume auto
+  torchrun --standalone --nproc_per_node 4 -m depthseg train-depth --config configs/scadc_kitti.yaml
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from depthseg.engine.command import add_training_arguments, run_training
+
+HELP = "train SCADC depth completion (configs/scadc_kitti.yaml, configs/scadc_synth.yaml)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_training_arguments(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    from depthseg.completion.task import ScadcTask, ScadcTrainConfig  # imports torch
+
+    return run_training(args, ScadcTrainConfig, ScadcTask)

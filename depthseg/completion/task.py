@@ -1,0 +1,82 @@
+"""SCADC depth completion as a task of the training engine (``depthseg train-depth``).
+
+The config has three sections: ``train`` (the engine's :class:`~depthseg.engine.config.TrainConfig`), ``model``
+(:class:`scadc.SCADCConfig`, which also holds the loss choices: guide sigma, masked or all-pixel Lc) and ``data``
+(:class:`~depthseg.completion.data.ScadcDataConfig`). Every loss term (``l1``, ``l2``, ``l3``, ``lc``) is logged.
+Validation (engine hooks ``val_dataset`` / ``val_metrics`` / ``validation_step``) reports the RMSE of SCADC and of
+its two inputs for the whole frame, the lower and the upper scene (``val/rmse/lower``, ``val/rmse_stereo/upper``,
+...), and a summary of the confidence map (``val/confidence/std``, ``/lower``, ``/upper``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+import torch
+from torch import nn
+from torch.utils.data import Dataset
+from torchmetrics import Metric
+
+from depthseg.completion.data import ScadcDataConfig, ScadcFrames
+from depthseg.completion.metrics import ConfidenceSummary, RegionRMSE
+from depthseg.engine.config import TrainConfig
+from depthseg.engine.task import TOTAL
+from scadc import SCADCConfig, build_scadc
+from scadc.losses import scadc_loss
+
+
+@dataclasses.dataclass(frozen=True)
+class ScadcTrainConfig:
+    """A complete SCADC training config."""
+
+    train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
+    model: SCADCConfig = dataclasses.field(default_factory=SCADCConfig)
+    data: ScadcDataConfig = dataclasses.field(default_factory=ScadcDataConfig)
+
+
+def model_from_config(config: Mapping) -> nn.Module:
+    """The (untrained) network of a checkpoint's ``config`` dict (its ``model`` section)."""
+    return build_scadc(SCADCConfig.from_dict(dict(config["model"])))
+
+
+class ScadcTask:
+    """The engine task: SCADC on ``(stereo, lidar, sparse)`` samples, loss L1 + ... + Ls + Lc."""
+
+    def __init__(self, config: ScadcTrainConfig) -> None:
+        self.config = config
+
+    def build_model(self) -> nn.Module:
+        return build_scadc(self.config.model)
+
+    def train_dataset(self) -> Dataset:
+        ds = ScadcFrames(self.config.data, self.config.data.train_split, train=True,
+                         guide_sigma=self.config.model.guide_sigma)
+        print(f"train-depth: {len(ds)} training frames from {self.config.data.root} "
+              f"({ds.excluded} of validation drives excluded, {ds.without_target} without {self.config.data.target})",
+              flush=True)
+        return ds
+
+    def training_step(self, model: nn.Module, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        out = model(batch["stereo"], batch["lidar"], batch["sparse"])
+        terms = scadc_loss(out, batch["target"], batch["guide"], pixels=self.config.model.confidence_loss)
+        return {k: (v if k == TOTAL else v.detach()) for k, v in terms.items()}
+
+    def val_dataset(self) -> Dataset | None:
+        if not self.config.data.val_split:
+            return None
+        return ScadcFrames(self.config.data, self.config.data.val_split, train=False,
+                           guide_sigma=self.config.model.guide_sigma)
+
+    def val_metrics(self) -> dict[str, Metric]:
+        return {"rmse": RegionRMSE(), "rmse_stereo": RegionRMSE(), "rmse_lidar": RegionRMSE(),
+                "confidence": ConfidenceSummary()}
+
+    def validation_step(self, model: nn.Module, batch: Mapping[str, torch.Tensor],
+                        metrics: Mapping[str, Metric]) -> None:
+        out = model(batch["stereo"], batch["lidar"], batch["sparse"])
+        upper, target = batch["upper"], batch["target"]
+        metrics["rmse"].update(out.depth, target, upper)
+        metrics["rmse_stereo"].update(batch["stereo"], target, upper)
+        metrics["rmse_lidar"].update(batch["lidar"], target, upper)
+        metrics["confidence"].update(out.confidence, upper)
