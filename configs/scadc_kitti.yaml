@@ -31,6 +31,8 @@ train:
   checkpoint_every: 5000
   keep_last: 2
   val_every: 20000
+  monitor: val/rmse/lower    # checkpoints/best.pt: the lowest lower-scene validation RMSE
+  monitor_mode: min
   log_every: 50
   tensorboard: true
   progress: true

@@ -31,6 +31,8 @@ train:
   checkpoint_every: 0
   keep_last: 1
   val_every: 120
+  monitor: ""               # no best checkpoint (a short run keeps last.pt)
+  monitor_mode: min
   log_every: 20
   tensorboard: false
   progress: true

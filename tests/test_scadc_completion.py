@@ -204,11 +204,15 @@ def test_train_depth_command_instant(tmp_path):
     make_dataset(tmp_path / "data")
     status = main(["train-depth", "--config", str(REPO / "configs" / "scadc_synth.yaml"),
                    f"data.root={tmp_path / 'data'}", f"train.output_dir={tmp_path / 'run'}", "train.steps=2",
-                   "train.batch_size=2", "train.progress=false", "train.log_every=1", "train.val_every=0",
+                   "train.batch_size=2", "train.progress=false", "train.log_every=1", "train.val_every=2",
                    "data.resize=[32, 48]", "data.crop=[32, 48]", "model.width=4", "model.apc_width=4"])
     assert status == 0
     state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=True)
     assert state["config"]["model"]["width"] == 4 and state["step"] == 2
+    scalars = (tmp_path / "run" / "scalars.csv").read_text()
+    for name in ("train/l1", "train/lc", "val/rmse/lower", "val/rmse/upper", "val/rmse_lidar/upper",
+                 "val/confidence/std"):
+        assert f",{name}," in scalars, name
 
 
 def test_export_parts(tmp_path):
