@@ -33,8 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder written by match-raw")
     p.add_argument("--source", required=True, help="source spec, e.g. sgbm, 'sgbm?mode=hh', external:DIR")
     p.add_argument("--name", default=None,
-                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-' (external sources only; "
-                        "default external-<dirname>)")
+                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-' (external and scadc sources "
+                        "only; default external-<dirname>, scadc)")
     p.add_argument("--split", choices=("all", *SPLITS), default="all", help="frames to process (default all)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--overwrite", action="store_true", help="recompute maps that exist")
