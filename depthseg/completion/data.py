@@ -103,10 +103,10 @@ def training_frames(layout: DatasetLayout, split: str) -> tuple[list[str], int]:
         DepthsegError: ``splits/val_drives.txt`` exists and a frame's drive cannot be told.
     """
     ids = layout.read_split(split)
-    path = layout.root / "splits" / "val_drives.txt"
+    path = layout.val_drives_file
     if not path.is_file():
         return ids, 0
-    val_drives = {ln.strip() for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()}
+    val_drives = set(layout.read_val_drives())
     kept = []
     for fid in ids:
         drive = frame_drive(layout, fid)
