@@ -62,3 +62,5 @@ data:
   flip: true
   max_input_depth: 0.0
   max_frames: 0
+post:
+  recalibrate_bn: true           # checkpoints/recalibrated.pt: BN statistics of the final weights

@@ -209,6 +209,10 @@ def test_train_depth_command_instant(tmp_path):
     assert status == 0
     state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=True)
     assert state["config"]["model"]["width"] == 4 and state["step"] == 2
+    recal = torch.load(tmp_path / "run" / "checkpoints" / "recalibrated.pt", weights_only=True)
+    assert recal["recalibrated_on"] == 3 and recal["config"] == state["config"]  # post.recalibrate_bn
+    bn = "stem.conv1.1.running_mean"
+    assert not torch.equal(recal["model"][bn], state["model"][bn])
     scalars = (tmp_path / "run" / "scalars.csv").read_text()
     for name in ("train/l1", "train/lc", "val/rmse/lower", "val/rmse/upper", "val/rmse_lidar/upper",
                  "val/confidence/std"):

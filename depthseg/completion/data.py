@@ -133,18 +133,20 @@ class ScadcFrames(Dataset):
         split: which split; training splits follow the leakage rule.
         train: draw the augmentation (otherwise resize and crop only).
         guide_sigma: sigma of M_g, pixels.
+        exclude_val_drives: apply the leakage rule (default: when ``train``).
 
     Raises:
         DepthsegError: a missing split, input map or sparse map (naming the file and the command that writes it),
             no frame with a target, or a crop that is not a multiple of 4.
     """
 
-    def __init__(self, cfg: ScadcDataConfig, split: str, train: bool, guide_sigma: float = 0.6) -> None:
+    def __init__(self, cfg: ScadcDataConfig, split: str, train: bool, guide_sigma: float = 0.6,
+                 exclude_val_drives: bool | None = None) -> None:
         self.cfg, self.train, self.guide_sigma = cfg, train, guide_sigma
         self.layout = DatasetLayout(cfg.root)
         if cfg.crop[0] % 4 or cfg.crop[1] % 4 or min(cfg.crop) < 4:
             raise DepthsegError(f"data.crop {list(cfg.crop)}: both sides must be positive multiples of 4")
-        if train:
+        if train if exclude_val_drives is None else exclude_val_drives:
             ids, self.excluded = training_frames(self.layout, split)
         else:
             ids, self.excluded = self.layout.read_split(split), 0

@@ -27,12 +27,25 @@ from scadc.losses import scadc_loss
 
 
 @dataclasses.dataclass(frozen=True)
+class ScadcPostConfig:
+    """The ``post:`` section: what ``train-depth`` does after a completed run.
+
+    Attributes:
+        recalibrate_bn: re-estimate the BatchNorm statistics over the training frames with the final weights and
+            write ``checkpoints/recalibrated.pt`` (:mod:`depthseg.completion.recalibrate`).
+    """
+
+    recalibrate_bn: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
 class ScadcTrainConfig:
     """A complete SCADC training config."""
 
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
     model: SCADCConfig = dataclasses.field(default_factory=SCADCConfig)
     data: ScadcDataConfig = dataclasses.field(default_factory=ScadcDataConfig)
+    post: ScadcPostConfig = dataclasses.field(default_factory=ScadcPostConfig)
 
 
 def model_from_config(config: Mapping) -> nn.Module:
