@@ -63,4 +63,4 @@ data:
   max_input_depth: 0.0
   max_frames: 0
 post:
-  recalibrate_bn: true           # checkpoints/recalibrated.pt: BN statistics of the final weights
+  recalibrate_bn: false          # true: also write checkpoints/recalibrated.pt (see the README)

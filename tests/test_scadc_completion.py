@@ -205,7 +205,8 @@ def test_train_depth_command_instant(tmp_path):
     status = main(["train-depth", "--config", str(REPO / "configs" / "scadc_synth.yaml"),
                    f"data.root={tmp_path / 'data'}", f"train.output_dir={tmp_path / 'run'}", "train.steps=2",
                    "train.batch_size=2", "train.progress=false", "train.log_every=1", "train.val_every=2",
-                   "data.resize=[32, 48]", "data.crop=[32, 48]", "model.width=4", "model.apc_width=4"])
+                   "data.resize=[32, 48]", "data.crop=[32, 48]", "model.width=4", "model.apc_width=4",
+                   "post.recalibrate_bn=true"])
     assert status == 0
     state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=True)
     assert state["config"]["model"]["width"] == 4 and state["step"] == 2
