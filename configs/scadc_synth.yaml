@@ -2,7 +2,7 @@
 # Deviations from the released network, both needed to train in minutes (see the README's SCADC section):
 # residual heads (start at the fused input D_f) and a one-channel sigmoid confidence with the sparsity normaliser.
 train:
-  steps: 240
+  steps: 300
   epochs: 1
   batch_size: 4
   lr: 0.001
@@ -30,7 +30,7 @@ train:
   output_dir: runs/scadc_synth
   checkpoint_every: 0
   keep_last: 1
-  val_every: 120
+  val_every: 150
   monitor: ""               # no best checkpoint (a short run keeps last.pt)
   monitor_mode: min
   log_every: 20
