@@ -25,6 +25,7 @@ from depthseg.cli import (
     match_raw,
     predict,
     synth,
+    train_depth,
     train_seg,
     train_toy,
 )
@@ -38,6 +39,7 @@ COMMANDS = {
     "depth": depth,
     "evaluate-depth": evaluate_depth,
     "train-toy": train_toy,
+    "train-depth": train_depth,
     "train-seg": train_seg,
     "import-cityscapes": import_cityscapes,
     "evaluate-seg": evaluate_seg,
