@@ -83,9 +83,9 @@ class ScadcDataConfig:
 def frame_drive(layout: DatasetLayout, frame_id: str) -> str | None:
     """The KITTI raw drive a frame comes from (calibration ``source.drive``, else from the id), or None."""
     try:
-        source = layout.read_calib(frame_id)["source"]
-        drive = source.get("drive") if isinstance(source, dict) else None
-    except (DepthsegError, KeyError, TypeError):
+        source = layout.read_calib(frame_id).source
+        drive = source.drive if source is not None else None
+    except DepthsegError:
         drive = None
     if drive:
         return str(drive)

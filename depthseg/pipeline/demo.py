@@ -29,6 +29,7 @@ class DemoPreset:
         drives, frames_per_drive, size, semantics_every: the synthetic world.
         scadc_steps, rgb_steps, depth_steps, ssma_steps: optimiser steps of each training.
         crop: segmentation training crop ``[h, w]`` (the world's frames are used at full size).
+        scadc_size: the size SCADC trains and runs at (whole frames, resized; multiples of 4).
         sources: depth sources that get a depth expert and an SSMA (``scadc`` always).
         seeds: training seeds (every segmenter is trained once per seed).
         examples: frames in the report's qualitative grid.
@@ -43,6 +44,7 @@ class DemoPreset:
     depth_steps: int
     ssma_steps: int
     crop: tuple[int, int]
+    scadc_size: tuple[int, int]
     sources: tuple[str, ...]
     seeds: tuple[int, ...]
     examples: int = 4
@@ -50,13 +52,13 @@ class DemoPreset:
 
 PRESETS = {
     "quick": DemoPreset(drives=6, frames_per_drive=6, size="208x64", semantics_every=1, scadc_steps=12,
-                        rgb_steps=12, depth_steps=12, ssma_steps=12, crop=(64, 208), sources=("scadc",),
+                        rgb_steps=12, depth_steps=12, ssma_steps=12, crop=(64, 208), scadc_size=(64, 208), sources=("scadc",),
                         seeds=(0,), examples=2),
     "default": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=240,
-                          rgb_steps=300, depth_steps=300, ssma_steps=200, crop=(112, 400), sources=("scadc",),
+                          rgb_steps=300, depth_steps=300, ssma_steps=200, crop=(112, 400), scadc_size=(128, 416), sources=("scadc",),
                           seeds=(0,)),
     "full": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=480,
-                       rgb_steps=300, depth_steps=300, ssma_steps=200, crop=(112, 400),
+                       rgb_steps=300, depth_steps=300, ssma_steps=200, crop=(112, 400), scadc_size=(128, 416),
                        sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2)),
 }
 
@@ -89,11 +91,12 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
               what="lidar completion"),
     ]
     scadc_run = train / "scadc"
-    scadc_ckpt = scadc_run / "checkpoints" / "recalibrated.pt"
+    h, w = preset.scadc_size
+    scadc_ckpt = scadc_run / "checkpoints" / "last.pt"
     stages += [
         Stage("train-scadc", ("train-depth", "--config", str(CONFIGS / "scadc_synth.yaml"), f"data.root={d}",
                               f"train.output_dir={scadc_run}", f"train.steps={preset.scadc_steps}",
-                              f"train.seed={seed}"),
+                              f"train.seed={seed}", f"data.resize=[{h},{w}]", f"data.crop=[{h},{w}]"),
               outputs=(scadc_run,), after=("depth-sgbm", "depth-ipbasic"), training=True, continues=True,
               what="SCADC, CPU preset, on the training drives"),
         Stage("depth-scadc", ("depth", "--data", d, "--source", f"scadc?checkpoint={scadc_ckpt}", "--workers",

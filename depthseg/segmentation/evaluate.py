@@ -110,7 +110,8 @@ def frame_drives(layout: DatasetLayout, ids: Sequence[str]) -> list[str] | None:
         path = layout.calib(fid)
         if not path.is_file():
             return None
-        drive = (layout.read_calib(fid).get("source") or {}).get("drive")
+        source = layout.read_calib(fid).source
+        drive = source.drive if source is not None else None
         if drive is None:
             return None
         drives.add(str(drive))
