@@ -52,11 +52,11 @@ class DemoPreset:
 
 PRESETS = {
     "quick": DemoPreset(drives=6, frames_per_drive=6, size="208x64", semantics_every=1, scadc_steps=12,
-                        rgb_steps=12, depth_steps=12, ssma_steps=12, crop=(64, 208), scadc_size=(64, 208), sources=("scadc",),
-                        seeds=(0,), examples=2),
+                        rgb_steps=12, depth_steps=12, ssma_steps=12, crop=(64, 208), scadc_size=(64, 208),
+                        sources=("scadc",), seeds=(0,), examples=2),
     "default": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=240,
-                          rgb_steps=300, depth_steps=300, ssma_steps=200, crop=(112, 400), scadc_size=(128, 416), sources=("scadc",),
-                          seeds=(0,)),
+                          rgb_steps=300, depth_steps=300, ssma_steps=200, crop=(112, 400), scadc_size=(128, 416),
+                          sources=("scadc",), seeds=(0,)),
     "full": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=480,
                        rgb_steps=300, depth_steps=300, ssma_steps=200, crop=(112, 400), scadc_size=(128, 416),
                        sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2)),
@@ -99,8 +99,8 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
                               f"train.seed={seed}", f"data.resize=[{h},{w}]", f"data.crop=[{h},{w}]"),
               outputs=(scadc_run,), after=("depth-sgbm", "depth-ipbasic"), training=True, continues=True,
               what="SCADC, CPU preset, on the training drives"),
-        Stage("depth-scadc", ("depth", "--data", d, "--source", f"scadc?checkpoint={scadc_ckpt}", "--workers",
-                              str(workers)),
+        # one process: the network runs on torch's own threads (worker processes would each start torch)
+        Stage("depth-scadc", ("depth", "--data", d, "--source", f"scadc?checkpoint={scadc_ckpt}", "--workers", "1"),
               outputs=(data / "depth" / "scadc", data / "depth" / "scadc-confidence"), after=("train-scadc",),
               continues=True, what="SCADC depth of every frame"),
         Stage("evaluate-depth", ("evaluate-depth", "--data", d, "--source", "sgbm", "--source", "ipbasic",
