@@ -271,3 +271,19 @@ def test_kitti_sample_frame_and_its_official_crop(samples, tmp_path):
     refused = [f for f in json.loads(layout.manifest.read_text())["frames"] if f["outcome"] == "bad_file"]
     assert [(f["id"], f["split"]) for f in refused] == [(ID, "val")]
     assert f"drive {D1} is a Depth Completion train drive too" in refused[0]["reason"]
+
+
+def test_holdout_drives_join_the_drives_train_depth_excludes(world, tmp_path, capsys):
+    holdout = tmp_path / "seg_val_drives.txt"
+    holdout.write_text(f"{D1}\n")
+    out = tmp_path / "dc"
+    assert main(dc_args(world, out, "--holdout-drives", str(holdout))) == 0
+    layout = DatasetLayout(out)
+    assert layout.read_val_drives() == sorted([D1, D2])
+    from depthseg.completion.data import training_frames
+
+    ids, excluded = training_frames(layout, "train")
+    assert ids == [] and excluded == 2  # every training frame of the held-out drive is left out of training
+    holdout.write_text("not a drive\n")
+    assert main(dc_args(world, tmp_path / "dc2", "--holdout-drives", str(holdout))) == 2
+    assert "not a drive name" in capsys.readouterr().err

@@ -14,11 +14,15 @@ example:
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
 from depthseg.data.import_dc import ImportOptions, format_summary, import_dc
+from depthseg.errors import DepthsegError
 from depthseg.parallel import check_workers
+
+DRIVE_NAME = re.compile(r"\d{4}_\d{2}_\d{2}_drive_\d{4}_sync")
 
 HELP = "import KITTI Depth Completion (or the synthetic world's) into the dataset layout"
 
@@ -40,6 +44,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier dataset in --out (only once finished)")
     p.add_argument("--strict", action="store_true", help="stop with an error at the first frame that fails")
+    p.add_argument("--holdout-drives", type=Path, default=None, metavar="FILE",
+                   help="drives a depth network must not train on, one a line (e.g. the segmentation dataset's "
+                        "splits/val_drives.txt): added to splits/val_drives.txt, which train-depth excludes")
+
+
+def read_drive_list(path: Path) -> tuple[str, ...]:
+    """Drive names of a file, one a line (``<date>_drive_NNNN_sync``)."""
+    try:
+        names = [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
+    except OSError as e:
+        raise DepthsegError(f"{path}: cannot read the drive list ({e.strerror})") from None
+    bad = [n for n in names if not DRIVE_NAME.fullmatch(n)]
+    if bad:
+        raise DepthsegError(f"{path}: not a drive name (<date>_drive_NNNN_sync): {bad[0]!r}")
+    return tuple(names)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     opts = ImportOptions(
         velodyne=args.velodyne, annotated=args.annotated, raw=args.raw, out=args.out, selection=args.selection,
         dense_depth=args.dense_depth, right_lidar=args.right_lidar, link="copy" if args.copy else "link",
-        overwrite=args.overwrite, workers=args.workers, strict=args.strict)
+        overwrite=args.overwrite, workers=args.workers, strict=args.strict,
+        holdout_drives=read_drive_list(args.holdout_drives) if args.holdout_drives else ())
     print(format_summary(import_dc(opts, argv=sys.argv)))
     return 0

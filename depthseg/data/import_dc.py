@@ -80,6 +80,7 @@ class ImportOptions:
     overwrite: bool = False
     workers: int = 1
     strict: bool = False
+    holdout_drives: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -426,7 +427,8 @@ def import_dc(opts: ImportOptions, argv: Iterable[str] | None = None) -> dict[st
         splits = {s: [r.id for r in imported if r.split == s] for s in ("train", "val")}
         for s, ids in splits.items():
             atomic_write_text(layout.split_file(s), "".join(f"{i}\n" for i in ids))
-        val_drives = sorted({r.raw["drive"] for r in imported if r.split == "val"})
+        # held-out drives (e.g. a segmentation dataset's validation drives) join the list train-depth excludes
+        val_drives = sorted({r.raw["drive"] for r in imported if r.split == "val"} | set(opts.holdout_drives))
         atomic_write_text(layout.val_drives_file, "".join(f"{d}\n" for d in val_drives))
         manifest = _manifest(records, opts, splits, val_drives, argv)
         atomic_write_json(layout.manifest, manifest)
