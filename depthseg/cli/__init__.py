@@ -24,6 +24,7 @@ from depthseg.cli import (
     import_dc,
     match_raw,
     predict,
+    run,
     synth,
     train_depth,
     train_seg,
@@ -46,6 +47,7 @@ COMMANDS = {
     "predict": predict,
     "compare": compare,
     "demo": demo,
+    "run": run,
     "export": export,
 }
 

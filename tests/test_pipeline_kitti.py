@@ -1,0 +1,27 @@
+"""depthseg run on real KITTI paths: the plan of stages, torchrun for trainings, the held-out drives."""
+
+from __future__ import annotations
+
+from depthseg.cli import main
+
+
+def test_run_plan_prints_every_stage_with_torchrun_for_trainings(tmp_path, capsys):
+    out = tmp_path / "kitti"
+    assert main(["run", "--config", "configs/kitti.yaml", "--plan", "--nproc-per-node", "4",
+                 f"paths.out={out}", "paths.raw=/data/raw"]) == 0
+    printed = capsys.readouterr().out
+    lines = printed.splitlines()
+    stages = [ln[2:].split(":")[0] for ln in lines if ln.startswith("# ")]
+    assert stages[:2] == ["match-raw", "import-dc"] and stages[-1] == "compare"
+    assert {"train-scadc", "depth-scadc-semantics", "train-adapnet_rgb", "train-ssma_scadc"} <= set(stages)
+    assert all(ln.endswith(": run") for ln in lines if ln.startswith("# "))
+    train = [ln for ln in lines if "train-depth" in ln or "train-seg" in ln]
+    assert train and all(ln.startswith("torchrun --standalone --nproc_per_node=4 -m depthseg") for ln in train)
+    assert f"--holdout-drives {out}/semantics/splits/val_drives.txt" in printed  # SCADC never sees seg val drives
+    assert "--raw /data/raw" in printed
+    assert not (out / "stages").exists()  # --plan runs nothing
+
+
+def test_run_refuses_an_unknown_config_key(tmp_path, capsys):
+    assert main(["run", "--config", "configs/kitti.yaml", "--plan", "paths.nowhere=1"]) == 2
+    assert "paths.nowhere" in capsys.readouterr().err
