@@ -24,7 +24,9 @@ from depthseg.cli import (
     import_dc,
     match_raw,
     predict,
+    run,
     synth,
+    train_depth,
     train_seg,
     train_toy,
 )
@@ -38,12 +40,14 @@ COMMANDS = {
     "depth": depth,
     "evaluate-depth": evaluate_depth,
     "train-toy": train_toy,
+    "train-depth": train_depth,
     "train-seg": train_seg,
     "import-cityscapes": import_cityscapes,
     "evaluate-seg": evaluate_seg,
     "predict": predict,
     "compare": compare,
     "demo": demo,
+    "run": run,
     "export": export,
 }
 

@@ -6,6 +6,9 @@ sources (spec NAME[:ARG][?KEY=VALUE&...]):
                             colour=0|1, num_disparities, block_size, ...)
   ipbasic                   IP-Basic completion of velodyne_raw (method=fast|multiscale, extrapolate, blur)
   external:DIR              DIR/<id>.png maps from elsewhere (kind=depth|disparity|auto, name=FOLDER)
+  scadc?checkpoint=PATH     SCADC fusion of two sources' maps (train-depth checkpoint, or official=PATH for the
+                            released weights; stereo=NAME, lidar=NAME, name=FOLDER); also writes
+                            depth/<name>-confidence/ (16-bit PNG, M_lidar = value / 65535)
 
 example:
   depthseg depth --data kitti_rgbd --source sgbm --workers 2
@@ -33,8 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder written by match-raw")
     p.add_argument("--source", required=True, help="source spec, e.g. sgbm, 'sgbm?mode=hh', external:DIR")
     p.add_argument("--name", default=None,
-                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-' (external sources only; "
-                        "default external-<dirname>)")
+                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-' (external and scadc sources "
+                        "only; default external-<dirname>, scadc)")
     p.add_argument("--split", choices=("all", *SPLITS), default="all", help="frames to process (default all)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--shard", default=None, metavar="K/N",
@@ -49,8 +52,8 @@ def run(args: argparse.Namespace) -> int:
     if args.name is not None:
         check_folder_name(args.name)
         parsed = SourceSpec.parse(spec)
-        if parsed.name != "external":
-            raise DepthsegError(f"--name applies to external sources only (got {parsed.name!r})")
+        if parsed.name not in ("external", "scadc"):
+            raise DepthsegError(f"--name applies to external and scadc sources only (got {parsed.name!r})")
         spec = f"{spec}{'&' if '?' in spec else '?'}name={args.name}"
     source = build_source(spec)
     layout = DatasetLayout(args.data)

@@ -91,5 +91,8 @@ def run(args: argparse.Namespace) -> int:
             gt, rgb = kitti_crop(gt), kitti_crop(rgb.transpose(2, 0, 1)).transpose(1, 2, 0)
             preds = {s: kitti_crop(p) if p.shape != gt.shape else p for s, p in preds.items()}
         depth_figure(out / "figures" / f"{fid}.png", f"{fid} ({args.gt})", rgb, gt, preds)
+    from depthseg.depth.confidence import report_confidence  # SCADC's confidence maps, when a source has them
+
+    report_confidence(layout, sources, result["frames"], out)
     print(f"wrote {metrics_path} and {min(len(result['frames']), max(0, args.figures))} figures in {out / 'figures'}")
     return 0
