@@ -19,7 +19,7 @@ test: venv
 	$(PY) -m pytest -q
 
 demo: venv
-	$(PY) -m depthseg demo --out demo_out --overwrite
+	$(PY) -m depthseg demo --out runs/demo
 
 lint: venv
 	$(PY) -m ruff check .
@@ -28,4 +28,4 @@ bench: venv
 	for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf demo_out .pytest_cache .ruff_cache
+	rm -rf runs/demo .pytest_cache .ruff_cache

@@ -1,6 +1,6 @@
 """Segmentation data loading against training-step consumption, and the training step time of each CPU preset.
 
-    python bench/bench_seg_loader.py [--data demo_out/rgbd] [--steps 8] [--samples 24] [--threads 2]
+    python bench/bench_seg_loader.py [--data runs/demo/rgbd] [--steps 8] [--samples 24] [--threads 2]
 
 For each synthetic-world preset (configs/adapnet_rgb_synth.yaml, adapnet_depth_synth.yaml, ssma_synth.yaml) it
 prints:
@@ -14,7 +14,7 @@ prints:
 
 The two are measured one after the other, each with the machine to itself as far as the shared machine allows
 (wall-clock medians; the load average is printed). The data is the synthetic world of ``make demo``
-(``depthseg demo --out demo_out``); without it the script says so and exits 0.
+(``depthseg demo``); without it the script says so and exits 0.
 """
 
 from __future__ import annotations
@@ -84,13 +84,13 @@ def step_time(task: SegmentationTask, cfg: SegConfig, dataset, steps: int) -> tu
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", type=Path, default=REPO / "demo_out" / "rgbd")
+    p.add_argument("--data", type=Path, default=REPO / "runs" / "demo" / "rgbd")
     p.add_argument("--steps", type=int, default=8)
     p.add_argument("--samples", type=int, default=24)
     p.add_argument("--threads", type=int, default=2, help="torch threads of the training step")
     args = p.parse_args()
     if not (args.data / "splits" / "train.txt").is_file():
-        print(f"bench_seg_loader: no dataset at {args.data}; make one with `depthseg demo --out demo_out` "
+        print(f"bench_seg_loader: no dataset at {args.data}; make one with `depthseg demo` "
               f"(or pass --data): skipped")
         return 0
     torch.set_num_threads(args.threads)

@@ -1,4 +1,4 @@
-# Stage 1 CPU preset on the synthetic world (`make demo` writes demo_out/rgbd): AdapNet++ on RGB, a slim
+# Stage 1 CPU preset on the synthetic world (`make demo` writes runs/demo/rgbd): AdapNet++ on RGB, a slim
 # ResNet-18 (width 0.25), ~128x416 inputs, 100 steps (3 min 44 s on the shared 2-core machine at load 3 to 5,
 # val/miou 0.31). A complete config: every key is listed (the other *_synth.yaml files take it as their base).
 train:
@@ -48,7 +48,7 @@ model:
   num_classes: 19
   init_checkpoint: ""      # e.g. a Cityscapes pretraining's checkpoints/best.pt
 data:
-  root: demo_out/rgbd
+  root: runs/demo/rgbd
   train_split: train
   val_split: val
   depth_source: ""

@@ -47,7 +47,7 @@ model:
   guide_sigma: 0.85
   confidence_loss: all
 data:
-  root: demo_out/rgbd
+  root: runs/demo/rgbd
   stereo: sgbm
   lidar: ipbasic
   target: dense             # the synthetic world has full-frame ground truth

@@ -7,7 +7,7 @@ SIGINT/SIGTERM (continue with --resume auto), 2 on a user error or a non-finite 
 completed run also writes checkpoints/recalibrated.pt (BatchNorm statistics re-estimated with the final weights).
 
 examples:
-  depthseg train-depth --config configs/scadc_synth.yaml data.root=demo_out/rgbd train.output_dir=runs/scadc
+  depthseg train-depth --config configs/scadc_synth.yaml data.root=runs/demo/rgbd train.output_dir=runs/scadc
   depthseg train-depth --config configs/scadc_kitti.yaml --resume auto
   torchrun --standalone --nproc_per_node 4 -m depthseg train-depth --config configs/scadc_kitti.yaml
 """

@@ -6,7 +6,7 @@ the best weights are kept as ``checkpoints/best.pt``. Exit status: 0 when finish
 checkpoint on SIGINT/SIGTERM (continue with --resume auto), 2 on a user error or a non-finite loss.
 
 examples:
-  depthseg train-seg --config configs/adapnet_rgb_synth.yaml data.root=demo_out/rgbd
+  depthseg train-seg --config configs/adapnet_rgb_synth.yaml data.root=runs/demo/rgbd
   depthseg train-seg --config configs/adapnet_depth_kitti.yaml data.depth_source=sgbm depth.name=jet
   depthseg train-seg --config configs/ssma_kitti.yaml fusion.rgb_checkpoint=runs/rgb/checkpoints/best.pt \\
       fusion.depth_checkpoint=runs/depth/checkpoints/best.pt fusion.experts=finetune
