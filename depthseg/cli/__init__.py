@@ -12,7 +12,23 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from depthseg.cli import add_gt, demo, depth, evaluate_depth, import_dc, match_raw, synth, train_depth, train_toy
+from depthseg.cli import (
+    add_gt,
+    compare,
+    demo,
+    depth,
+    evaluate_depth,
+    evaluate_seg,
+    export,
+    import_cityscapes,
+    import_dc,
+    match_raw,
+    predict,
+    synth,
+    train_depth,
+    train_seg,
+    train_toy,
+)
 from depthseg.errors import DepthsegError
 
 COMMANDS = {
@@ -24,7 +40,13 @@ COMMANDS = {
     "evaluate-depth": evaluate_depth,
     "train-toy": train_toy,
     "train-depth": train_depth,
+    "train-seg": train_seg,
+    "import-cityscapes": import_cityscapes,
+    "evaluate-seg": evaluate_seg,
+    "predict": predict,
+    "compare": compare,
     "demo": demo,
+    "export": export,
 }
 
 

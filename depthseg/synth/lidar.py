@@ -11,7 +11,7 @@ import numpy as np
 from depthseg.geometry.projection import depth_map_from_pixels
 from depthseg.io.calibration import CameraCalib
 from depthseg.synth.raycast import SphericalGrid, cast
-from depthseg.synth.scene import ROAD_HALF, Scene
+from depthseg.synth.scene import Scene
 
 BEAMS = 64
 TOP_ELEVATION_DEG = 2.0
@@ -74,7 +74,7 @@ class Lidar:
         prims = scene.prims
         params = prims.at(time_s)
         origin = scene.velo_position(time_s, self.velo_height)
-        hits = cast(self.grid, origin, prims, params, ROAD_HALF, max_t=self.spec.max_range)
+        hits = cast(self.grid, origin, prims, params, scene.street.road_half, max_t=self.spec.max_range)
         hit = (hits.pid >= 0) & (hits.t <= self.spec.max_range)
         hit &= rng.random(hit.shape) >= self.spec.dropout
         r = hits.t[hit].astype(np.float64)
@@ -91,10 +91,30 @@ def homogeneous_pixels(scan: np.ndarray, calib: CameraCalib, camera: int) -> np.
     Velodyne adds ``M[:, :3] @ o``)."""
     M = calib.velo_to_image(camera)
     out = np.empty((scan.shape[0], 4), dtype=np.float32)
-    out[:, :3] = scan[:, :3] @ M[:, :3].T.astype(np.float32)
-    out[:, :3] += M[:, 3].astype(np.float32)
+    M = M.astype(np.float32)
+    x, y, z = scan[:, 0], scan[:, 1], scan[:, 2]
+    for i in range(3):  # elementwise rather than a BLAS product: no thread start-up for a 3x3 matrix
+        out[:, i] = x * M[i, 0] + y * M[i, 1] + z * M[i, 2] + M[i, 3]
     out[:, 3] = scan[:, 0]
     return out
+
+
+def sparse_depth(scan: np.ndarray, calib: CameraCalib, camera: int = 2) -> np.ndarray:
+    """The scan projected into camera 2 or 3 as :func:`depthseg.geometry.projection.project_velodyne` projects
+    it (points in front of the scanner and the camera, KITTI's ``round(u) - 1`` pixels, nearest point per
+    pixel), in float64 elementwise rather than with a BLAS product, whose threads stall on busy cores.
+
+    Returns:
+        ``[H, W] float32`` depth in metres, 0 where no point landed.
+    """
+    M = calib.velo_to_image(camera)
+    x, y, z = (scan[:, i].astype(np.float64) for i in range(3))
+    u, v, w = (x * M[i, 0] + y * M[i, 1] + z * M[i, 2] + M[i, 3] for i in range(3))
+    front = np.flatnonzero((w > 0) & (x >= 0))
+    u, v, w = u[front], v[front], w[front]
+    cols = np.floor(u / w + 0.5).astype(np.int64) - 1
+    rows = np.floor(v / w + 0.5).astype(np.int64) - 1
+    return depth_map_from_pixels(cols, rows, w.astype(np.float32), calib.image_size)
 
 
 def accumulated_groundtruth(
@@ -121,7 +141,7 @@ def accumulated_groundtruth(
     M3 = calib.velo_to_image(camera)[:, :3]
     cols, rows, depth = [], [], []
     for uvwx, o in zip(pixels, offsets):
-        shift = (M3 @ o).astype(np.float32)
+        shift = (M3 * o).sum(axis=1).astype(np.float32)
         w = uvwx[:, 2] + shift[2]
         sel = (w > 0) & (uvwx[:, 3] + np.float32(o[0]) >= 0)  # in front of the camera and of the scanner
         w = w[sel]
