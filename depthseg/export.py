@@ -159,10 +159,19 @@ def _describe(kind: str, model: nn.Module) -> str:
     return f"{kind}, {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters"
 
 
+def scadc_spec(checkpoint: Mapping[str, Any], build: Builder | None = None) -> ExportSpec:
+    """SCADC from a train-depth checkpoint (:mod:`depthseg.completion.export`): inputs ``stereo``, ``lidar``,
+    ``sparse`` ``[B, 1, H, W]`` metres; outputs ``depth`` and ``confidence`` ``[B, 1, H, W]``."""
+    from depthseg.completion.export import scadc_spec as spec  # torch only when it runs
+
+    return spec(checkpoint, build)
+
+
 #: model name -> spec function ``(checkpoint, build=None) -> ExportSpec``.
 EXPORTS: dict[str, Callable[..., ExportSpec]] = {
     "ssma": ssma_spec,
     "adapnet": adapnet_spec,
+    "scadc": scadc_spec,
 }
 
 

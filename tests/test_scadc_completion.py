@@ -132,8 +132,7 @@ def test_task_step_and_validation(tmp_path):
 
 
 def test_shipped_configs_load():
-    configs = sorted((REPO / "configs").glob("scadc_*.yaml"))
-    assert len(configs) >= 2
+    configs = [REPO / "configs" / name for name in ("scadc_kitti.yaml", "scadc_synth.yaml")]  # train-depth's
     for path in configs:
         cfg = load_config(ScadcTrainConfig, path)
         assert isinstance(cfg.model, SCADCConfig)
