@@ -84,7 +84,7 @@ def test_real_ssma_through_depth_input_and_evaluation(tmp_path):
         write_depth_png(data / "depth" / "sgbm" / f"{fid}.png", rng.uniform(3, 60, (H, W)).astype(np.float32))
         (data / "calib").mkdir(exist_ok=True)
         (data / "calib" / f"{fid}.json").write_text(json.dumps(
-            {"K": [[40.0, 0, W / 2], [0, 40.0, H / 2], [0, 0, 1]], "image_size": [W, H]}))
+            {"K": [[40.0, 0, W / 2], [0, 40.0, H / 2], [0, 0, 1]], "baseline": 0.54, "image_size": [W, H]}))
     model = ssma.ssma(backbone="resnet18", width=0.125, depth_channels=1)
     seg = FramePredictor(model, modalities=("rgb", "depth"), encoding=DepthEncoding(name="depth", fill="none"))
     layout = DatasetLayout(data)

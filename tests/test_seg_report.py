@@ -38,7 +38,9 @@ def dataset(tmp_path_factory) -> dict:
     rng = np.random.default_rng(0)
     for i, fid in enumerate(IDS):
         (data / "calib").mkdir(parents=True, exist_ok=True)
-        (data / "calib" / f"{fid}.json").write_text(json.dumps({"source": {"drive": f"drive_{i % 2}"}}))
+        (data / "calib" / f"{fid}.json").write_text(json.dumps(
+            {"K": [[40.0, 0, W / 2], [0, 40.0, H / 2], [0, 0, 1]], "baseline": 0.54, "image_size": [W, H],
+             "source": {"drive": f"drive_{i % 2}"}}))
         label = _frame_label(rng)
         atomic_write_png(data / "semantic" / f"{fid}.png", label)
         atomic_write_png(data / "image_2" / f"{fid}.png", rng.integers(0, 255, (H, W, 3), dtype=np.uint8))

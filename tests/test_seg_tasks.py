@@ -18,7 +18,7 @@ from depthseg.segmentation.tasks import SegmentationTask
 from tests.seg_fixtures import make_tiny_layout
 
 REPO = Path(__file__).resolve().parent.parent
-NOT_SEG = ("toy.yaml", "scadc_kitti.yaml", "scadc_synth.yaml")  # train-toy's and train-depth's configs
+NOT_SEG = ("toy.yaml", "scadc_kitti.yaml", "scadc_synth.yaml", "kitti.yaml")  # train-toy's, train-depth's, run's
 SEG_CONFIGS = sorted(p for p in (REPO / "configs").glob("*.yaml") if p.name not in NOT_SEG)
 _TINY = ["model.width=0.25", "model.dropout=0.0", "augment.resize=1.0", "augment.scale=[0.9,1.1]",
          "augment.crop=[32,64]", "augment.val_size=[48,96]", "train.batch_size=2", "train.workers=0",

@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_json
 from depthseg.io.labels import LABELS
@@ -191,6 +190,8 @@ def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
                 write_depth_png(layout.groundtruth(split, drive, cam, k), gt)
         if (drive, k) in semantics:
             write_semantics(layout, semantics[(drive, k)], left_path, frames[2].label, frames[2].instance)
+            from depthseg.depth.regions import upper_scene_mask  # imports torch: only where a world is written
+
             upper = upper_scene_mask(sparse_depth(scans[k], calib, 2))
             shares.add(frames[2].label, upper)
         if progress is not None:
