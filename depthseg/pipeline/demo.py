@@ -28,7 +28,8 @@ class DemoPreset:
     Attributes:
         drives, frames_per_drive, size, semantics_every: the synthetic world.
         scadc_steps, rgb_steps, depth_steps, ssma_steps: optimiser steps of each training.
-        crop: segmentation training crop ``[h, w]`` (the world's frames are used at full size).
+        seg_resize: the scale segmenters train and run at (evaluation is at the labels' full size).
+        crop: segmentation training crop ``[h, w]`` of the resized frames. batch: segmentation batch size.
         scadc_size: the size SCADC trains and runs at (whole frames, resized; multiples of 4).
         sources: depth sources that get a depth expert and an SSMA (``scadc`` always).
         seeds: training seeds (every segmenter is trained once per seed).
@@ -43,7 +44,9 @@ class DemoPreset:
     rgb_steps: int
     depth_steps: int
     ssma_steps: int
+    seg_resize: float
     crop: tuple[int, int]
+    batch: int
     scadc_size: tuple[int, int]
     sources: tuple[str, ...]
     seeds: tuple[int, ...]
@@ -52,14 +55,15 @@ class DemoPreset:
 
 PRESETS = {
     "quick": DemoPreset(drives=6, frames_per_drive=6, size="208x64", semantics_every=1, scadc_steps=12,
-                        rgb_steps=12, depth_steps=12, ssma_steps=12, crop=(64, 208), scadc_size=(64, 208),
-                        sources=("scadc",), seeds=(0,), examples=2),
-    "default": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=240,
-                          rgb_steps=300, depth_steps=300, ssma_steps=200, crop=(112, 400), scadc_size=(128, 416),
-                          sources=("scadc",), seeds=(0,)),
-    "full": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=480,
-                       rgb_steps=300, depth_steps=300, ssma_steps=200, crop=(112, 400), scadc_size=(128, 416),
-                       sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2)),
+                        rgb_steps=12, depth_steps=12, ssma_steps=12, seg_resize=0.5, crop=(32, 104), batch=4,
+                        scadc_size=(64, 208), sources=("scadc",), seeds=(0,), examples=2),
+    # about six minutes on two idle cores; the figures in README.md come from this preset
+    "default": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=300,
+                          rgb_steps=300, depth_steps=300, ssma_steps=200, seg_resize=0.5, crop=(64, 208), batch=8,
+                          scadc_size=(64, 208), sources=("scadc",), seeds=(0,)),
+    "full": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=300,
+                       rgb_steps=300, depth_steps=300, ssma_steps=200, seg_resize=0.5, crop=(64, 208), batch=8,
+                       scadc_size=(64, 208), sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2)),
 }
 
 
@@ -146,7 +150,8 @@ def _train_seg(name: str, config: str, run: Path, data: str, preset: DemoPreset,
                after: tuple[str, ...], what: str, depth: str | None = None, extra: tuple[str, ...] = ()) -> Stage:
     h, w = preset.crop
     argv = ["train-seg", "--config", config, f"data.root={data}", f"train.output_dir={run}",
-            f"train.steps={steps}", f"train.seed={seed}", "augment.resize=1.0", f"augment.crop=[{h},{w}]",
+            f"train.steps={steps}", f"train.seed={seed}", f"train.batch_size={preset.batch}",
+            f"augment.resize={preset.seg_resize}", f"augment.crop=[{h},{w}]",
             "augment.val_size=[0,0]", f"train.val_every={steps}", f"train.checkpoint_every={steps}"]
     if depth:
         argv.append(f"data.depth_source={depth}")
