@@ -3,7 +3,7 @@
 base: adapnet_rgb_synth.yaml
 train:
   steps: 100
-  lr: 0.001
+  lr: 0.003                  # the new decoder and fusion, experts frozen (tried 0.001: below the RGB expert in 300 steps)
   output_dir: runs/ssma_synth
 model:
   arch: ssma

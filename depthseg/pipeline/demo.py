@@ -59,11 +59,11 @@ PRESETS = {
                         scadc_size=(64, 208), sources=("scadc",), seeds=(0,), examples=2),
     # about six minutes on two idle cores; the figures in README.md come from this preset
     "default": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=300,
-                          rgb_steps=300, depth_steps=300, ssma_steps=200, seg_resize=0.5, crop=(64, 208), batch=8,
-                          scadc_size=(64, 208), sources=("scadc",), seeds=(0,)),
+                          rgb_steps=300, depth_steps=300, ssma_steps=300, seg_resize=0.5, crop=(64, 208), batch=8,
+                          scadc_size=(128, 416), sources=("scadc",), seeds=(0,)),
     "full": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=300,
-                       rgb_steps=300, depth_steps=300, ssma_steps=200, seg_resize=0.5, crop=(64, 208), batch=8,
-                       scadc_size=(64, 208), sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2)),
+                       rgb_steps=300, depth_steps=300, ssma_steps=300, seg_resize=0.5, crop=(64, 208), batch=8,
+                       scadc_size=(128, 416), sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2)),
 }
 
 
