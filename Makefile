@@ -25,7 +25,7 @@ lint: venv
 	$(PY) -m ruff check .
 
 bench: venv
-	for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	$(PY) bench/run_all.py
 
 clean:
 	rm -rf runs/demo .pytest_cache .ruff_cache
