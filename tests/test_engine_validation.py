@@ -190,7 +190,10 @@ DDP_VALIDATION = textwrap.dedent("""
     cfg = toy_config(sys.argv[1], {"norm": "none"}, steps=2, val_every=2, batch_size=4)
     torch.set_num_threads(1)
     result = fit(FiveValues(cfg.toy), cfg, log=lambda m: None)
-    print("MEAN", repr(result.metrics["val/mean"]))
+    # one file a rank: the two ranks' prints could interleave on the shared stdout
+    import os
+    from pathlib import Path
+    Path(sys.argv[1] + f".rank{os.environ['RANK']}").write_text(repr(result.metrics["val/mean"]))
 """)
 
 
@@ -203,6 +206,6 @@ def test_distributed_validation_has_no_padding(tmp_path: Path) -> None:
                            str(script), str(out)], env=sub_env(), cwd=Path(__file__).resolve().parent.parent,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
-    means = [line.split()[1] for line in done.stdout.splitlines() if line.startswith("MEAN")]
+    means = [Path(f"{out}.rank{r}").read_text() for r in (0, 1)]
     assert means == ["22.0", "22.0"], done.stdout  # (1 + 2 + 3 + 4 + 100) / 5 on both ranks; padded: 111 / 6
     assert read_run_json(out)["metrics"]["val/mean"] == 22.0

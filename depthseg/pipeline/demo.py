@@ -57,7 +57,7 @@ PRESETS = {
     "quick": DemoPreset(drives=6, frames_per_drive=6, size="208x64", semantics_every=1, scadc_steps=12,
                         rgb_steps=12, depth_steps=12, ssma_steps=12, seg_resize=0.5, crop=(32, 104), batch=4,
                         scadc_size=(64, 208), sources=("scadc",), seeds=(0,), examples=2),
-    # about six minutes on two idle cores; the figures in README.md come from this preset
+    # 397 s on two idle cores; the figures in README.md come from this preset
     "default": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=300,
                           rgb_steps=300, depth_steps=300, ssma_steps=300, seg_resize=0.5, crop=(64, 208), batch=8,
                           scadc_size=(128, 416), sources=("scadc",), seeds=(0,)),
