@@ -9,7 +9,8 @@ runs and its seconds. A rerun continues where a stopped one ended (finished stag
 training resumes); --overwrite starts again.
 
 Presets: default (at most about ten minutes on two CPU cores), --quick (about a minute; a smoke test),
---full (SCADC, IP-Basic and SGBM depth, three seeds each, mean +- std; about an hour).
+--full (SCADC, IP-Basic and SGBM depth, three seeds each, mean +- std; about 25 minutes estimated from the
+default's stage times, not yet run end to end).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="demo folder (default runs/demo)")
     size = p.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="a tiny world and a few steps (about a minute)")
-    size.add_argument("--full", action="store_true", help="every depth source, three seeds (about an hour)")
+    size.add_argument("--full", action="store_true", help="every depth source, three seeds (about 25 min, estimated)")
     p.add_argument("--drives", type=int, default=None, help="synthetic drives (default: the preset's)")
     p.add_argument("--frames-per-drive", type=int, default=None, help="frames a drive (default: the preset's)")
     p.add_argument("--size", default=None, help="image WIDTHxHEIGHT (default: the preset's)")
