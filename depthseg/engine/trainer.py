@@ -144,15 +144,6 @@ def _amp_dtype(cfg: TrainConfig, info: DistInfo, log: Callable[[str], None]) -> 
     return torch.bfloat16 if cfg.amp == "bf16" else torch.float16
 
 
-def _amp_dtype(cfg: TrainConfig, info: DistInfo, log: Callable[[str], None]) -> torch.dtype | None:
-    if cfg.amp == "none":
-        return None
-    if info.device.type != "cuda":
-        log(f"amp: train.amp={cfg.amp} needs CUDA; disabled on {info.device.type}, training in float32")
-        return None
-    return torch.bfloat16 if cfg.amp == "bf16" else torch.float16
-
-
 def _mean_over_ranks(sums: Mapping[str, torch.Tensor], count: int, info: DistInfo) -> dict[str, float]:
     """The means of device-side sums over ``count`` steps and every rank: one all-reduce, one host sync."""
     names = sorted(sums)
