@@ -18,7 +18,6 @@ import torch
 from torch import nn
 
 from depthseg.completion.data import ScadcDataConfig, ScadcFrames
-from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_bytes
 
 RECALIBRATED = "recalibrated.pt"
@@ -55,16 +54,11 @@ def recalibrate_bn(model: nn.Module, dataset: ScadcFrames, batch_size: int) -> i
 def recalibrate_checkpoint(checkpoint: str | Path, out: str | Path | None = None) -> Path:
     """Re-estimate the BatchNorm statistics of a train-depth checkpoint; writes ``out`` (default
     ``recalibrated.pt`` beside it) atomically and returns its path."""
-    from depthseg.completion.task import model_from_config
+    from depthseg.completion.task import load_trained
 
     checkpoint = Path(checkpoint)
-    try:
-        state = torch.load(checkpoint, map_location="cpu", weights_only=True)
-        config = state["config"]
-        model = model_from_config(config)
-        model.load_state_dict(state["model"], strict=True)
-    except (OSError, KeyError, TypeError, ValueError, RuntimeError) as e:
-        raise DepthsegError(f"{checkpoint}: not a depthseg train-depth checkpoint ({e})") from None
+    model, state = load_trained(checkpoint)
+    config = state["config"]
     guide_sigma = float(config["model"].get("guide_sigma", 0.6))
     dataset = ScadcFrames(_data_config(config), config["data"]["train_split"], train=False, guide_sigma=guide_sigma,
                           exclude_val_drives=True)

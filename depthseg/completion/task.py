@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
+from pathlib import Path
 
 import torch
 from torch import nn
@@ -22,6 +23,7 @@ from depthseg.completion.data import ScadcDataConfig, ScadcFrames
 from depthseg.completion.metrics import ConfidenceSummary, RegionRMSE
 from depthseg.engine.config import TrainConfig
 from depthseg.engine.task import TOTAL
+from depthseg.errors import DepthsegError
 from scadc import SCADCConfig, build_scadc
 from scadc.losses import scadc_loss
 
@@ -51,6 +53,24 @@ class ScadcTrainConfig:
 def model_from_config(config: Mapping) -> nn.Module:
     """The (untrained) network of a checkpoint's ``config`` dict (its ``model`` section)."""
     return build_scadc(SCADCConfig.from_dict(dict(config["model"])))
+
+
+def load_trained(path: str | Path) -> tuple[nn.Module, dict]:
+    """The network of a ``train-depth`` checkpoint with its weights (strict), on the CPU, and the checkpoint dict
+    (its ``config``, ``step``, ...).
+
+    Raises:
+        DepthsegError: ``path`` is not a train-depth checkpoint (naming it and the first line of the reason).
+    """
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        config = state["config"]
+        model = model_from_config(config)
+        model.load_state_dict(state["model"], strict=True)
+    except (KeyError, TypeError, ValueError, RuntimeError, OSError) as e:
+        first = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
+        raise DepthsegError(f"{path}: not a depthseg train-depth checkpoint ({first})") from None
+    return model, state
 
 
 class ScadcTask:

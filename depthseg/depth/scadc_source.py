@@ -65,9 +65,8 @@ def _sha256(path: Path) -> str:
 
 def _load(kind: str, path: Path):
     """(model in the fast form, checkpoint config dict or None)."""
-    import torch
 
-    from depthseg.completion.task import model_from_config
+    from depthseg.completion.task import load_trained
     from scadc import load_official_checkpoint
 
     if not path.is_file():
@@ -78,15 +77,8 @@ def _load(kind: str, path: Path):
         except (ValueError, RuntimeError, OSError) as e:
             raise DepthsegError(f"{path}: not an official SCADC state_dict ({e})") from None
         return model.optimize_for_inference(), None
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        config = state["config"]
-        model = model_from_config(config)
-        model.load_state_dict(state["model"], strict=True)
-    except (KeyError, TypeError, ValueError, RuntimeError, OSError) as e:
-        first = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
-        raise DepthsegError(f"{path}: not a depthseg train-depth checkpoint ({first})") from None
-    return model.eval().optimize_for_inference(), config
+    model, state = load_trained(path)
+    return model.eval().optimize_for_inference(), state["config"]
 
 
 class ScadcSource(DepthSource):
