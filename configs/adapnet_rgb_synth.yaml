@@ -94,3 +94,4 @@ joint:                       # stage 3 (model.arch: scadc_ssma) only
     residual_heads: false
     guide_sigma: 0.6
     confidence_loss: masked
+    confidence_loss_weight: 1.0

@@ -46,6 +46,7 @@ model:
   residual_heads: false
   guide_sigma: 0.6          # released; the paper's description needs about 0.85
   confidence_loss: masked   # released; the paper's Lc runs over all pixels
+  confidence_loss_weight: 1.0   # released and the paper
 data:
   root: data/kitti_dc
   stereo: psmnet

@@ -46,6 +46,7 @@ model:
   residual_heads: true
   guide_sigma: 0.85
   confidence_loss: all
+  confidence_loss_weight: 1.0
 data:
   root: runs/demo/rgbd
   stereo: sgbm

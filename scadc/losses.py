@@ -1,5 +1,5 @@
-"""SCADC's training losses: L = L1 + L2 + L3 + Lc (one term per stage, plus the confidence term), and the
-guiding confidence M_g.
+"""SCADC's training losses: L = L1 + L2 + L3 + w_c Lc (one term per stage, plus the confidence term; w_c = 1 as
+released), and the guiding confidence M_g.
 
 * Li = MSE(S_i, D_gt) over pixels whose target is > 0 (released and paper).
 * Lc = MSE(M_lidar, M_g), over pixels where M_g > 0 (released, ``pixels="masked"``) or over every pixel (the
@@ -47,7 +47,8 @@ def _masked_mse(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -
 
 
 def scadc_loss(out: SCADCOutput, target: torch.Tensor, guide: torch.Tensor,
-               pixels: str = "masked", stage_weights: tuple[float, ...] | None = None) -> dict[str, torch.Tensor]:
+               pixels: str = "masked", stage_weights: tuple[float, ...] | None = None,
+               confidence_weight: float = 1.0) -> dict[str, torch.Tensor]:
     """The released loss, every term named.
 
     Args:
@@ -56,6 +57,7 @@ def scadc_loss(out: SCADCOutput, target: torch.Tensor, guide: torch.Tensor,
         guide: ``[B,1,H,W]`` M_g (:func:`guide_confidence`).
         pixels: ``"masked"`` (Lc where M_g > 0, released) or ``"all"`` (the paper).
         stage_weights: one weight per stage (default all 1, as released).
+        confidence_weight: the weight of Lc in ``total`` (1 as released); ``lc`` itself is logged unweighted.
 
     Returns:
         ``{"l1": ..., "l2": ..., "lc": ..., "total": ...}`` (one ``l<k>`` per stage), each a scalar tensor;
@@ -74,7 +76,7 @@ def scadc_loss(out: SCADCOutput, target: torch.Tensor, guide: torch.Tensor,
         total = total + w * terms[f"l{k}"]
     cmask = guide > 0 if pixels == "masked" else torch.ones_like(guide, dtype=torch.bool)
     terms["lc"] = _masked_mse(out.confidence, guide, cmask)
-    terms["total"] = total + terms["lc"]
+    terms["total"] = total + confidence_weight * terms["lc"]
     return terms
 
 

@@ -41,6 +41,9 @@ class SCADCConfig:
         guide_sigma: pixels; the Gaussian of the guiding confidence M_g (0.6 released, about 0.85 as the paper
             describes: one half at 1 px).
         confidence_loss: ``"masked"`` (released: Lc over pixels where M_g > 0) or ``"all"`` (the paper's Lc).
+        confidence_loss_weight: the weight of Lc in the total loss (1 released and in the paper). The depth terms
+            are MSEs in square metres (tens on driving scenes), Lc one of values in [0, 1]: at weight 1 the depth
+            terms alone steer M_lidar.
     """
 
     width: int = 32
@@ -52,6 +55,7 @@ class SCADCConfig:
     residual_heads: bool = False
     guide_sigma: float = 0.6
     confidence_loss: str = "masked"
+    confidence_loss_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.apc_width < 1 or self.stages < 1:
@@ -66,6 +70,8 @@ class SCADCConfig:
         if self.confidence_loss not in CONFIDENCE_LOSS_PIXELS:
             raise ValueError(f"SCADCConfig.confidence_loss {self.confidence_loss!r}: use one of "
                              f"{', '.join(CONFIDENCE_LOSS_PIXELS)}")
+        if self.confidence_loss_weight < 0:
+            raise ValueError(f"SCADCConfig.confidence_loss_weight {self.confidence_loss_weight}: must be >= 0")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

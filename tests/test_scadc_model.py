@@ -185,6 +185,19 @@ def test_loss_masks_and_empty_targets():
     assert torch.allclose(all_px, (out.confidence ** 2).mean())
 
 
+def test_confidence_weight_scales_only_lc_in_the_total():
+    model = build_scadc(SCADCConfig(width=4, apc_width=4, stages=2, confidence="sigmoid"))
+    stereo, lidar, sparse = _inputs()
+    out = model(stereo, lidar, sparse)
+    guide = guide_confidence(sparse)
+    one = scadc_loss(out, lidar, guide, pixels="all")
+    ten = scadc_loss(out, lidar, guide, pixels="all", confidence_weight=10.0)
+    assert torch.equal(one["lc"], ten["lc"]) and torch.equal(one["l2"], ten["l2"])
+    assert torch.allclose(ten["total"], one["l1"] + one["l2"] + 10.0 * one["lc"])
+    with pytest.raises(ValueError, match="confidence_loss_weight"):
+        SCADCConfig(confidence_loss_weight=-1.0)
+
+
 def test_config_round_trip_and_errors():
     c = SCADCConfig(width=16, confidence="sigmoid")
     assert SCADCConfig.from_dict(c.to_dict()) == c

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
 
+from depthseg.data.layout import DatasetLayout
 from depthseg.engine.config import load_config
 from depthseg.engine.trainer import fit
 from depthseg.errors import DepthsegError
@@ -138,15 +140,15 @@ def test_loss_terms_and_ignore():
 
 
 def test_val_metric_leaves_absent_classes_out():
-    from depthseg.segmentation.val_metrics import ConfusionMetric
+    from depthseg.segmentation.tasks import SegmentationTask
 
-    m = ConfusionMetric(19, "miou")
-    m.update(torch.tensor([[0, 0, 1, 1]]), torch.tensor([[0, 1, 1, 255]]))
+    metrics = SegmentationTask.val_metrics(SimpleNamespace(cfg=SimpleNamespace(model=SimpleNamespace(num_classes=19))))
+    assert set(metrics) == {"miou", "pixel_accuracy"}
+    for m in metrics.values():
+        m.update(torch.tensor([[0, 0, 1, 1]]), torch.tensor([[0, 1, 1, 255]]))
     # class 0: tp 1, union 2 -> 0.5; class 1: tp 1, union 2 -> 0.5 (pred 1 on an ignored pixel counts nowhere)
-    assert abs(m.compute().item() - 0.5) < 1e-9
-    acc = ConfusionMetric(19, "pixel_accuracy")
-    acc.update(torch.tensor([[0, 0, 1, 1]]), torch.tensor([[0, 1, 1, 255]]))
-    assert abs(acc.compute().item() - 2 / 3) < 1e-9
+    assert abs(metrics["miou"].compute().item() - 0.5) < 1e-9
+    assert abs(metrics["pixel_accuracy"].compute().item() - 2 / 3) < 1e-9
 
 
 def test_every_shipped_config_loads():
@@ -180,7 +182,21 @@ def test_stage3_scadc_feeds_ssma_end_to_end(experts):
     assert moved  # the segmentation and depth losses reached SCADC's weights
     batch = {k: v[None] for k, v in trained.dataset(tmp / "data", "val")[0].items()}
     with torch.no_grad():
-        assert trained(batch).shape == (1, 19, 48, 96)
+        logits = trained(batch)
+    assert logits.shape == (1, 19, 48, 96)
+    # evaluate-seg's predictor reads the same raw maps from the dataset and gives the same labels
+    from depthseg.segmentation.inference import load_segmenter
+
+    segmenter = load_segmenter(tmp / "s3" / "checkpoints" / "last.pt")
+    assert segmenter.needs_completion_maps and not segmenter.needs_depth
+    layout = DatasetLayout(tmp / "data")
+    pred = segmenter(layout, layout.read_split("val")[0], (48, 96))
+    agree = (torch.from_numpy(pred).long() == logits[0].argmax(0)).float().mean()
+    assert agree > 0.95, float(agree)
+    with pytest.raises(DepthsegError, match="stage-3 model"):
+        from depthseg.segmentation.predict import predict_images
+
+        predict_images(segmenter, [tmp / "x.png"], tmp / "pred")
     stage2 = tmp / "ssma" / "checkpoints" / "last.pt"  # the HHA SSMA of test_stage2_frozen_experts_stay_unchanged
     if stage2.is_file():
         with pytest.raises(DepthsegError, match="trained on hha, this network encodes SCADC's depth as jet"):

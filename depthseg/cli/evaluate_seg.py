@@ -83,6 +83,9 @@ def run(args: argparse.Namespace) -> int:
             if not depth or not (layout.root / "depth" / depth).is_dir():
                 raise DepthsegError(f"{args.checkpoint}: the model takes {encoding} depth and {layout.root / 'depth'}"
                                     f" has no {depth or 'trained-on'} folder; pass --depth SOURCE")
+        if segmenter.needs_completion_maps and depth is not None:
+            raise DepthsegError(f"{args.checkpoint}: the model computes its depth with SCADC from "
+                                f"{', '.join(segmenter.completion_maps.values())}; --depth {depth} would not be used")
         if not segmenter.needs_depth and depth is not None:
             raise DepthsegError(f"{args.checkpoint}: the model reads RGB only; --depth {depth} would not be used")
         model["trained_drives"] = training_drives(model)

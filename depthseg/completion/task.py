@@ -92,7 +92,9 @@ class ScadcTask:
 
     def training_step(self, model: nn.Module, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         out = model(batch["stereo"], batch["lidar"], batch["sparse"])
-        terms = scadc_loss(out, batch["target"], batch["guide"], pixels=self.config.model.confidence_loss)
+        m = self.config.model
+        terms = scadc_loss(out, batch["target"], batch["guide"], pixels=m.confidence_loss,
+                           confidence_weight=m.confidence_loss_weight)
         return {k: (v if k == TOTAL else v.detach()) for k, v in terms.items()}
 
     def val_dataset(self) -> Dataset | None:

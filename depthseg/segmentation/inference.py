@@ -4,7 +4,9 @@ A :class:`FramePredictor` wraps the model a checkpoint rebuilds (``depthseg.segm
 model_from_checkpoint``) and predicts ``[H, W]`` train ids for an RGB image and/or its depth input (from the one
 ``depthseg.encodings.depth_input`` function): the image is resized by the training scale (``augment.resize``),
 padded to a multiple of the network's stride, and the logits are cropped back and resized (bilinear) to the
-label's size before the argmax, so scores are always taken at the label's resolution.
+label's size before the argmax, so scores are always taken at the label's resolution. A stage-3 model (SCADC inside
+the network) reads the dataset's raw SCADC inputs instead of an encoded depth map: the stereo and lidar-completion
+maps and the sparse lidar, resized with nearest resampling.
 
 :class:`SavedPredictions` is the other predictor: PNGs of train ids written earlier (``evaluate-seg --predictions``).
 """
@@ -21,6 +23,7 @@ from torch.nn import functional as nnf
 
 from depthseg.data.layout import DatasetLayout
 from depthseg.errors import DepthsegError
+from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_rgb
 from depthseg.segmentation.evaluate import PRED_DIR, read_train_ids
 
@@ -47,7 +50,8 @@ class SavedPredictions:
         return pred
 
 
-MODALITIES = (("rgb",), ("depth",), ("rgb", "depth"))
+MODALITIES = (("rgb",), ("depth",), ("rgb", "depth"), ("rgb", "completion"))
+COMPLETION_MAPS = ("stereo", "lidar", "sparse")  # the order SCADC takes them
 
 
 class FramePredictor:
@@ -55,9 +59,9 @@ class FramePredictor:
 
     Args:
         model: called with the inputs named by ``modalities`` in that order (AdapNet++ RGB: ``model(rgb)``; the
-            depth expert: ``model(depth)``; SSMA: ``model(rgb, depth)``), returning a dict with ``"out"``
-            ``[B, C, H, W]`` logits or the logits themselves.
-        modalities: ``("rgb",)``, ``("depth",)`` or ``("rgb", "depth")``.
+            depth expert: ``model(depth)``; SSMA: ``model(rgb, depth)``; stage 3: ``model(rgb, stereo, lidar,
+            sparse)``), returning a dict with ``"out"`` ``[B, C, H, W]`` logits or the logits themselves.
+        modalities: ``("rgb",)``, ``("depth",)``, ``("rgb", "depth")`` or ``("rgb", "completion")`` (stage 3).
         encoding: the depth encoding the model was trained with (a ``depthseg.encodings.DepthEncoding``), needed
             when ``"depth"`` is a modality.
         normalize_rgb: ``[H,W,3] uint8 -> [3,H,W] float32``, the training dataset's RGB normalisation (default:
@@ -65,10 +69,14 @@ class FramePredictor:
         device: where to run it.
         scale: the network sees the image resized by this factor (a model trained on downscaled frames); its
             logits are resized back (bilinear) before the argmax, depth maps are resized with nearest resampling.
+        completion_maps: for ``"completion"``: the dataset folders (relative to its root) of ``stereo``,
+            ``lidar`` and ``sparse``, e.g. ``{"stereo": "depth/sgbm", "lidar": "depth/ipbasic", "sparse":
+            "velodyne_raw"}``.
     """
 
     def __init__(self, model: torch.nn.Module, modalities: tuple[str, ...] = ("rgb",), encoding=None,
-                 normalize_rgb=None, device: torch.device | str = "cpu", scale: float = 1.0) -> None:
+                 normalize_rgb=None, device: torch.device | str = "cpu", scale: float = 1.0,
+                 completion_maps: dict[str, str] | None = None) -> None:
         if not scale > 0:
             raise ValueError(f"scale must be > 0, got {scale}")
         self.scale = float(scale)
@@ -76,6 +84,9 @@ class FramePredictor:
             raise ValueError(f"modalities {modalities!r}: expected one of {MODALITIES}")
         if "depth" in modalities and encoding is None:
             raise ValueError("a depth model needs its depth encoding")
+        if "completion" in modalities and sorted(completion_maps or {}) != sorted(COMPLETION_MAPS):
+            raise ValueError(f"a stage-3 model needs the folders of {', '.join(COMPLETION_MAPS)}")
+        self.completion_maps = dict(completion_maps or {})
         self.model = model.to(device).eval()
         self.modalities = tuple(modalities)
         self.encoding = encoding
@@ -93,23 +104,35 @@ class FramePredictor:
     def encoding_name(self) -> str | None:
         return None if self.encoding is None else str(getattr(self.encoding, "name", self.encoding))
 
+    @property
+    def needs_completion_maps(self) -> bool:
+        return "completion" in self.modalities
+
     @torch.no_grad()
     def predict(self, rgb: np.ndarray, depth: np.ndarray | None = None,
-                shape: tuple[int, int] | None = None) -> np.ndarray:
-        """``rgb [H,W,3] uint8`` and ``depth [C,H,W] float32`` (the encoded input, for a depth model) ->
-        ``[H,W] uint8`` train ids at the image's size (or ``shape``, nearest)."""
-        inputs = []
+                shape: tuple[int, int] | None = None, maps: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        """``rgb [H,W,3] uint8`` and ``depth [C,H,W] float32`` (the encoded input, for a depth model) or ``maps``
+        (stage 3: ``stereo``, ``lidar``, ``sparse`` ``[H,W]`` metres) -> ``[H,W] uint8`` train ids at the image's
+        size (or ``shape``, nearest)."""
+        inputs, names = [], []
         if "rgb" in self.modalities:
             inputs.append(torch.as_tensor(np.asarray(self.normalize_rgb(rgb), np.float32)))
+            names.append("rgb")
         if self.needs_depth:
             if depth is None:
                 raise DepthsegError(f"the model needs a {self.encoding_name} depth input (pass --depth)")
             inputs.append(torch.as_tensor(np.asarray(depth, np.float32)))
+            names.append("depth")
+        if self.needs_completion_maps:
+            if maps is None or sorted(maps) != sorted(COMPLETION_MAPS):
+                raise DepthsegError(f"the model runs SCADC inside: it needs the {', '.join(COMPLETION_MAPS)} maps")
+            inputs += [torch.as_tensor(np.asarray(maps[k], np.float32))[None] for k in COMPLETION_MAPS]
+            names += list(COMPLETION_MAPS)
         H, W = rgb.shape[:2]
         h, w = self.input_size((H, W))
         if (h, w) != (H, W):
             resized = []
-            for name, t in zip(self.modalities, inputs):
+            for name, t in zip(names, inputs):
                 if name == "rgb":
                     t = nnf.interpolate(t[None], size=(h, w), mode="bilinear", align_corners=False)[0]
                 elif t.shape[-2:] != (h, w):  # a depth input at the image size: nearest
@@ -117,7 +140,9 @@ class FramePredictor:
                 resized.append(t)
             inputs = resized
         ph, pw = -h % STRIDE, -w % STRIDE
-        batch = [nnf.pad(t[None].to(self.device), (0, pw, 0, ph), mode="replicate") for t in inputs]
+        # the sparse lidar pads with "no return"; images and dense maps repeat their edge
+        batch = [nnf.pad(t[None].to(self.device), (0, pw, 0, ph), mode="constant" if name == "sparse" else
+                         "replicate") for name, t in zip(names, inputs)]
         out = self.model(*batch)
         logits = (out["out"] if isinstance(out, dict) else out)[:, :, :h, :w]
         target = tuple(shape) if shape is not None else (H, W)
@@ -139,7 +164,14 @@ class FramePredictor:
                  depth_source: str | None = None) -> np.ndarray:
         """A dataset frame's prediction at the label's ``shape`` (the evaluation's predictor)."""
         rgb = read_rgb(layout.image_2(frame_id))
-        depth = None
+        depth = maps = None
+        if self.needs_completion_maps:
+            maps = {}
+            for key, folder in self.completion_maps.items():
+                path = layout.root / folder / f"{frame_id}.png"
+                if not path.is_file():
+                    raise DepthsegError(f"{path}: missing; the model's SCADC reads {folder}/ for frame {frame_id}")
+                maps[key] = read_depth_png(path)
         if self.needs_depth:
             if depth_source is None:
                 raise DepthsegError(f"the model takes {self.encoding_name} depth: pass --depth SOURCE (a folder "
@@ -150,7 +182,7 @@ class FramePredictor:
             if self.scale != 1.0:
                 warp = functools.partial(_resize_depth, size=self.input_size(rgb.shape[:2]))
             depth = depth_input(layout, frame_id, depth_source, self.encoding, warp=warp)
-        return self.predict(rgb, depth, shape)
+        return self.predict(rgb, depth, shape, maps)
 
 
 def _resize_depth(depth: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -186,11 +218,18 @@ def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> FramePredicto
         raise DepthsegError(f"{path}: this build has no segmentation model builder ({e})") from None
     built = model_from_checkpoint(path, device=device)
     cfg = built.config
-    inputs = MODALITY_INPUTS[built.modality]
+    completion_maps = None
+    if cfg.model.arch == "scadc_ssma":  # SCADC inside: the dataset's raw SCADC inputs, not an encoded depth map
+        inputs = ("rgb", "completion")
+        completion_maps = {"stereo": f"depth/{cfg.joint.stereo_source}", "lidar": f"depth/{cfg.joint.lidar_source}",
+                           "sparse": "velodyne_raw"}
+    else:
+        inputs = MODALITY_INPUTS[built.modality]
     segmenter = FramePredictor(built.model, modalities=inputs, encoding=built.encoding if "depth" in inputs else None,
-                          device=device, scale=cfg.augment.resize)
+                               device=device, scale=cfg.augment.resize, completion_maps=completion_maps)
     segmenter.info = {"step": built.step, "arch": cfg.model.arch, "modality": built.modality,
                       "backbone": cfg.model.backbone, "depth_source": built.depth_source or None,
+                      "completion_inputs": completion_maps,
                       "encoding": segmenter.encoding_name,
                       "encoding_description": built.encoding.describe() if "depth" in inputs else None,
                       "resize": cfg.augment.resize, "data": cfg.data.root, "train_split": cfg.data.train_split}

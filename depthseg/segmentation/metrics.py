@@ -96,6 +96,8 @@ class SegMetrics(Metric):
         ignore_index: ground-truth label that is not scored.
         class_names: names of the classes (default: the Cityscapes train classes when ``num_classes`` is 19).
         populated_fraction: share of a region's labelled pixels a class needs to count in ``miou_populated``.
+        score: when given (a key of the full ``compute()`` result, e.g. ``"miou"``), ``compute()`` returns that one
+            scalar: the form a training's validation value takes (``val/miou``).
     """
 
     full_state_update = False
@@ -104,7 +106,7 @@ class SegMetrics(Metric):
 
     def __init__(self, num_classes: int = NUM_CLASSES, ignore_index: int = IGNORE_INDEX,
                  class_names: Sequence[str] | None = None, populated_fraction: float = POPULATED_FRACTION,
-                 **kwargs) -> None:
+                 score: str | None = None, **kwargs) -> None:
         super().__init__(**kwargs)
         if class_names is None:
             class_names = TRAIN_CLASS_NAMES if num_classes == NUM_CLASSES else [str(c) for c in range(num_classes)]
@@ -113,6 +115,7 @@ class SegMetrics(Metric):
         self.num_classes, self.ignore_index = num_classes, ignore_index
         self.class_names = tuple(class_names)
         self.populated_fraction = populated_fraction
+        self.score = score
         zeros = torch.zeros(num_classes, num_classes, dtype=torch.long)
         self.add_state("confusion", default=zeros.clone(), dist_reduce_fx="sum")
         self.add_state("confusion_upper", default=zeros.clone(), dist_reduce_fx="sum")
@@ -165,15 +168,20 @@ class SegMetrics(Metric):
                              f"would cover only part of the frames")
         return with_mask > 0
 
-    def compute(self) -> dict[str, torch.Tensor]:
+    def compute(self) -> dict[str, torch.Tensor] | torch.Tensor:
         """Scalar scores: ``miou``, ``pixel_accuracy`` and, with masks, ``{upper,lower}_{miou,miou_populated,
-        pixel_accuracy}`` (float tensors, NaN where undefined)."""
+        pixel_accuracy}`` (float tensors, NaN where undefined); only the ``score`` one when that is set."""
         result = self._nested()
         flat = {"miou": result["miou"], "pixel_accuracy": result["pixel_accuracy"]}
         for region, scores in (result.get("regions") or {}).items():
             for key in ("miou", "miou_populated", "pixel_accuracy"):
                 flat[f"{region}_{key}"] = scores[key]
-        return {k: torch.tensor(math.nan if v is None else v, dtype=torch.float64) for k, v in flat.items()}
+        values = {k: torch.tensor(math.nan if v is None else v, dtype=torch.float64) for k, v in flat.items()}
+        if self.score is None:
+            return values
+        if self.score not in values:
+            raise ValueError(f"SegMetrics score {self.score!r}: not one of {', '.join(values)}")
+        return values[self.score]
 
     def summary(self) -> dict:
         """The full result, synchronised over DDP ranks like ``compute``: the keys of

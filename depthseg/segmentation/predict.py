@@ -71,6 +71,10 @@ def predict_images(segmenter: FramePredictor, images: Sequence[Path], out: str |
         depth_dir: depth PNGs named as the images (for a depth model).
         calib: K for the depth encoding (HHA needs it): a folder of ``<name>.json`` or one JSON file.
     """
+    if segmenter.needs_completion_maps:
+        raise DepthsegError(f"{checkpoint}: a stage-3 model (SCADC inside) reads stereo, lidar-completion and sparse "
+                            f"lidar maps; score or save its predictions on a dataset with `depthseg evaluate-seg "
+                            f"--checkpoint {checkpoint} --save-predictions`")
     if segmenter.needs_depth and depth_dir is None:
         raise DepthsegError(f"{checkpoint}: the model takes {segmenter.encoding_name} depth; pass --depth DIR")
     if not segmenter.needs_depth and depth_dir is not None:

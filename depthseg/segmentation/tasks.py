@@ -28,7 +28,7 @@ from depthseg.segmentation.build import build_model, dataset_options, forward, r
 from depthseg.segmentation.config import SegConfig
 from depthseg.segmentation.dataset import SegmentationDataset
 from depthseg.segmentation.losses import SegmentationLoss
-from depthseg.segmentation.val_metrics import ConfusionMetric
+from depthseg.segmentation.metrics import SegMetrics
 from scadc.losses import guide_confidence, scadc_loss
 
 #: stage-2 key maps: a stage-1 AdapNet++'s encoder into SSMA's two encoders
@@ -152,7 +152,8 @@ class SegmentationTask:
         if self.cfg.model.arch == "scadc_ssma":
             s = self.cfg.joint.scadc
             guide = guide_confidence(batch["sparse"], s.guide_sigma)
-            depth = scadc_loss(out["scadc"], batch["depth_gt"], guide, pixels=s.confidence_loss)
+            depth = scadc_loss(out["scadc"], batch["depth_gt"], guide, pixels=s.confidence_loss,
+                               confidence_weight=s.confidence_loss_weight)
             seg_total = terms["total"]
             terms = {**{f"seg/{k}": v for k, v in terms.items() if k != "total"}, "seg/total": seg_total.detach(),
                      **{f"depth/{k}": v.detach() for k, v in depth.items()}}
@@ -162,12 +163,12 @@ class SegmentationTask:
     def val_dataset(self) -> Dataset | None:
         return self._dataset(self.cfg.data.val_split, train=False) if self.cfg.data.val_split else None
 
-    def val_metrics(self) -> dict[str, ConfusionMetric]:
+    def val_metrics(self) -> dict[str, SegMetrics]:
         n = self.cfg.model.num_classes
-        return {"miou": ConfusionMetric(n, "miou"), "pixel_accuracy": ConfusionMetric(n, "pixel_accuracy")}
+        return {key: SegMetrics(n, score=key) for key in ("miou", "pixel_accuracy")}
 
     def validation_step(self, model: nn.Module, batch: Mapping[str, torch.Tensor],
-                        metrics: Mapping[str, ConfusionMetric]) -> None:
+                        metrics: Mapping[str, SegMetrics]) -> None:
         pred = forward(model, self.cfg, batch)["out"].argmax(1)  # type: ignore[arg-type]
         for metric in metrics.values():
             metric.update(pred, batch["label"])
