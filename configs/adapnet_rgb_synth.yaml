@@ -95,3 +95,4 @@ joint:                       # stage 3 (model.arch: scadc_ssma) only
     guide_sigma: 0.6
     confidence_loss: masked
     confidence_loss_weight: 1.0
+    fill_holes: true           # a no-op for dense inputs; SGBM's holes take the lidar map's value

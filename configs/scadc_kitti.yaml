@@ -47,6 +47,7 @@ model:
   guide_sigma: 0.6          # released; the paper's description needs about 0.85
   confidence_loss: masked   # released; the paper's Lc runs over all pixels
   confidence_loss_weight: 1.0   # released and the paper
+  fill_holes: true              # not released: a no-op for dense PSMNet maps; SGBM's holes take the lidar value
 data:
   root: data/kitti_dc
   stereo: psmnet

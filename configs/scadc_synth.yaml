@@ -47,6 +47,7 @@ model:
   guide_sigma: 0.85
   confidence_loss: all
   confidence_loss_weight: 1.0
+  fill_holes: true          # SGBM has holes: they take the lidar map's value (not 0 m)
 data:
   root: runs/demo/rgbd
   stereo: sgbm

@@ -5,8 +5,8 @@
 ``out.confidence`` (M_lidar) and ``out.fused`` (D_f).
 """
 
-from scadc.model import SCADC, SCADCConfig, SCADCOutput, build_scadc
+from scadc.model import SCADC, SCADCConfig, SCADCOutput, build_scadc, fill_holes
 from scadc.official import convert_official_state_dict, load_official_checkpoint
 
-__all__ = ["SCADC", "SCADCConfig", "SCADCOutput", "build_scadc", "convert_official_state_dict",
+__all__ = ["SCADC", "SCADCConfig", "SCADCOutput", "build_scadc", "convert_official_state_dict", "fill_holes",
            "load_official_checkpoint"]

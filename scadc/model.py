@@ -41,6 +41,9 @@ class SCADCConfig:
         guide_sigma: pixels; the Gaussian of the guiding confidence M_g (0.6 released, about 0.85 as the paper
             describes: one half at 1 px).
         confidence_loss: ``"masked"`` (released: Lc over pixels where M_g > 0) or ``"all"`` (the paper's Lc).
+        fill_holes: where one input map has no estimate (0), use the other's value before the fusion (both 0 stays
+            0). Released: off (PSMNet and SSDC maps are dense); a stereo matcher with holes (SGBM) needs it, or its
+            holes enter the fusion as obstacles at 0 m.
         confidence_loss_weight: the weight of Lc in the total loss (1 released and in the paper). The depth terms
             are MSEs in square metres (tens on driving scenes), Lc one of values in [0, 1]: at weight 1 the depth
             terms alone steer M_lidar.
@@ -56,6 +59,7 @@ class SCADCConfig:
     guide_sigma: float = 0.6
     confidence_loss: str = "masked"
     confidence_loss_weight: float = 1.0
+    fill_holes: bool = False
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.apc_width < 1 or self.stages < 1:
@@ -84,6 +88,11 @@ class SCADCConfig:
         if unknown:
             raise ValueError(f"SCADCConfig: unknown key(s) {', '.join(unknown)} (valid: {', '.join(sorted(known))})")
         return cls(**data)
+
+
+def fill_holes(stereo: torch.Tensor, lidar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each map's holes (0) take the other map's value (see :attr:`SCADCConfig.fill_holes`)."""
+    return torch.where(stereo > 0, stereo, lidar), torch.where(lidar > 0, lidar, stereo)
 
 
 class SCADCOutput(NamedTuple):
@@ -154,11 +163,12 @@ class SCADC(nn.Module):
         hourglasses: ``stages`` :class:`Hourglass` modules.
         heads: one :class:`Head` per hourglass.
         residual_heads: the first head's output is added to D_f (see :class:`SCADCConfig`).
+        fill_inputs: fill each input map's holes from the other (:func:`fill_holes`).
         config: kept for checkpoints (``model.config``); the constructor reads nothing else from it.
     """
 
     def __init__(self, apc: APC, stem: Stem, hourglasses: list[Hourglass], heads: list[Head],
-                 residual_heads: bool = False, config: SCADCConfig | None = None) -> None:
+                 residual_heads: bool = False, config: SCADCConfig | None = None, fill_inputs: bool = False) -> None:
         super().__init__()
         if len(hourglasses) != len(heads) or not heads:
             raise ValueError(f"SCADC: {len(hourglasses)} hourglasses and {len(heads)} heads (need equal, >= 1)")
@@ -167,6 +177,7 @@ class SCADC(nn.Module):
         self.hourglasses = nn.ModuleList(hourglasses)
         self.heads = nn.ModuleList(heads)
         self.residual_heads = residual_heads
+        self.fill_inputs = fill_inputs
         self.config = config
         self.channels_last = False  # set by optimize_for_inference
 
@@ -188,6 +199,8 @@ class SCADC(nn.Module):
                            out.confidence[..., :H, :W], out.fused[..., :H, :W])
 
     def _forward(self, stereo: torch.Tensor, lidar: torch.Tensor, sparse: torch.Tensor) -> SCADCOutput:
+        if self.fill_inputs:
+            stereo, lidar = fill_holes(stereo, lidar)
         mask = (sparse > 0).to(sparse.dtype)
         m_lidar = self.apc(sparse, mask)
         fused = (1.0 - m_lidar) * stereo + m_lidar * lidar
@@ -230,4 +243,5 @@ def build_scadc(config: SCADCConfig = SCADCConfig()) -> SCADC:
         heads=[Head(c.width, zero_init=c.residual_heads) for _ in range(c.stages)],
         residual_heads=c.residual_heads,
         config=c,
+        fill_inputs=c.fill_holes,
     )

@@ -137,7 +137,9 @@ def test_shipped_configs_load():
         cfg = load_config(ScadcTrainConfig, path)
         assert isinstance(cfg.model, SCADCConfig)
     kitti = load_config(ScadcTrainConfig, REPO / "configs" / "scadc_kitti.yaml")
-    assert kitti.model == SCADCConfig() and kitti.train.lr == 1e-3 and kitti.train.batch_size == 4
+    # the released network, plus the hole fill (a no-op for the dense maps it was released with)
+    assert kitti.model.fill_holes and dataclasses.replace(kitti.model, fill_holes=False) == SCADCConfig()
+    assert kitti.train.lr == 1e-3 and kitti.train.batch_size == 4
 
 
 def _checkpoint(tmp_path: Path, root: Path) -> Path:

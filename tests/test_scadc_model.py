@@ -185,6 +185,22 @@ def test_loss_masks_and_empty_targets():
     assert torch.allclose(all_px, (out.confidence ** 2).mean())
 
 
+def test_fill_holes_takes_the_other_map_and_is_a_no_op_on_dense_inputs():
+    stereo, lidar, sparse = _inputs()
+    torch.manual_seed(0)
+    plain = build_scadc(SCADCConfig(width=4, apc_width=4, stages=1, confidence="sigmoid")).eval()
+    filling = build_scadc(SCADCConfig(width=4, apc_width=4, stages=1, confidence="sigmoid", fill_holes=True)).eval()
+    filling.load_state_dict(plain.state_dict())
+    with torch.no_grad():
+        assert torch.equal(plain(stereo, lidar, sparse).depth, filling(stereo, lidar, sparse).depth)
+        holey = stereo.clone()
+        holey[..., :4, :] = 0  # a stereo hole over the top rows
+        out = filling(holey, lidar, sparse)
+        assert torch.allclose(out.fused[..., :4, :], lidar[..., :4, :])  # the hole is the lidar map, not 0 m
+        assert torch.equal(out.fused[..., 4:, :], plain(stereo, lidar, sparse).fused[..., 4:, :])
+        assert not torch.allclose(plain(holey, lidar, sparse).fused[..., :4, :], lidar[..., :4, :])
+
+
 def test_confidence_weight_scales_only_lc_in_the_total():
     model = build_scadc(SCADCConfig(width=4, apc_width=4, stages=2, confidence="sigmoid"))
     stereo, lidar, sparse = _inputs()

@@ -31,8 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from depthseg.completion.task import ScadcTask, ScadcTrainConfig  # imports torch
 
-    status = run_training(args, ScadcTrainConfig, ScadcTask)
-    config = load_config(ScadcTrainConfig, args.config, args.overrides)
+    config = load_config(ScadcTrainConfig, args.config, args.overrides)  # once: the file may change during the run
+    status = run_training(args, ScadcTrainConfig, ScadcTask, config=config)
     if status == 0 and config.post.recalibrate_bn and os.environ.get("RANK", "0") == "0":
         from depthseg.completion.recalibrate import recalibrate_checkpoint
 

@@ -14,7 +14,8 @@ A checkpoint trained on resized frames (``data.resize``) runs at that size: the 
 neighbours, and the outputs brought back to the frame's size bilinearly. For residual heads the fusion is then
 recomputed at full resolution, ``(1 - c) * D_stereo + c * D_lidar + correction`` with the upsampled confidence
 ``c`` and the upsampled correction ``S_last - D_f``, so that the inputs' full-resolution detail is kept. Input
-depths above the checkpoint's ``data.max_input_depth`` (when set) become 0, as in training. The network is the
+depths above the checkpoint's ``data.max_input_depth`` (when set) become 0, as in training; with the model's
+``fill_holes`` each input's holes take the other input's value, as the network does. The network is the
 fast inference form (:meth:`scadc.SCADC.optimize_for_inference`) on the CPU.
 
 Besides ``depth/<name>/<id>.png`` the source writes the lidar confidence M_lidar of each frame to
@@ -96,6 +97,7 @@ class ScadcSource(DepthSource):
         self.resize = tuple(int(v) for v in data.get("resize", (0, 0)))
         self.max_input_depth = float(data.get("max_input_depth", 0.0))
         self.residual = bool((config or {}).get("model", {}).get("residual_heads", False))
+        self.fill_holes = bool((config or {}).get("model", {}).get("fill_holes", False))
         self._name = check_folder_name(name or ("scadc-official" if kind == "official" else "scadc"),
                                        "scadc option name")
         self.requires = (self.stereo, self.lidar)
@@ -146,6 +148,8 @@ class ScadcSource(DepthSource):
         if self.max_input_depth > 0:
             stereo = np.where(stereo > self.max_input_depth, np.float32(0), stereo)
             lidar = np.where(lidar > self.max_input_depth, np.float32(0), lidar)
+        if self.fill_holes:  # as the network does (scadc.fill_holes), so that the full-size fusion below agrees
+            stereo, lidar = np.where(stereo > 0, stereo, lidar), np.where(lidar > 0, lidar, stereo)
         H, W = frame.shape
         rh, rw = self.resize if all(self.resize) else (H, W)
         small = [cv2.resize(m, (rw, rh), interpolation=cv2.INTER_NEAREST) if (rh, rw) != (H, W) else m

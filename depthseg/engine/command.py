@@ -31,14 +31,17 @@ def add_training_arguments(p: argparse.ArgumentParser, default_config: str | Non
                         "invocation (for time-limited jobs; continue with --resume auto)")
 
 
-def run_training(args: argparse.Namespace, config_cls: type[C], make_task: Callable[[C], Any]) -> int:
-    """Load the config, build the task, train; returns the exit status.
+def run_training(args: argparse.Namespace, config_cls: type[C], make_task: Callable[[C], Any],
+                 config: C | None = None) -> int:
+    """Load the config (unless the caller passes the one it loaded), build the task, train; returns the exit
+    status.
 
     0: the run is complete; 3: paused by ``--stop-after`` (checkpoint written); 128 + signal (130, 143): stopped by
     SIGINT/SIGTERM after a checkpoint. (User errors and a non-finite loss are exit 2, from ``depthseg.cli``.)
     """
     from depthseg.engine.trainer import fit  # imports torch: only when a command really trains
 
-    config = load_config(config_cls, args.config, args.overrides)
+    if config is None:
+        config = load_config(config_cls, args.config, args.overrides)
     result = fit(make_task(config), config, resume=args.resume, stop_after=args.stop_after)
     return result.exit_code
