@@ -63,6 +63,7 @@ data:
   rotate_deg: 5.0
   flip: true
   max_input_depth: 0.0
+  max_target_depth: 0.0
   max_frames: 0
 post:
   recalibrate_bn: false

@@ -89,6 +89,16 @@ def test_scale_divides_depths_and_sparse_stays_sparse(tmp_path):
     assert float(s["target"].max()) <= raw["target"].max() / 1.5 + 1e-3
 
 
+def test_max_target_depth_leaves_far_targets_unscored(tmp_path):
+    make_dataset(tmp_path)  # ground truth 10..30 m
+    full = ScadcFrames(data_config(tmp_path), "train", train=False).read_maps(0)
+    capped = ScadcFrames(data_config(tmp_path, max_target_depth=20.0), "train", train=False).read_maps(0)
+    far = full["target"] > 20.0
+    assert far.any() and (~far).any()
+    assert (capped["target"][far] == 0).all() and np.array_equal(capped["target"][~far], full["target"][~far])
+    assert np.array_equal(capped["stereo"], full["stereo"])  # inputs untouched
+
+
 def test_validation_drives_are_excluded_from_training(tmp_path):
     ids = make_dataset(tmp_path)
     layout = DatasetLayout(tmp_path)

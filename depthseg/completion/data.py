@@ -60,6 +60,9 @@ class ScadcDataConfig:
         rotate_deg: rotation within +-this many degrees (0 = off).
         flip: random horizontal flip.
         max_input_depth: metres; stereo and lidar input depths above it become 0 (unknown), 0 = keep all.
+        max_target_depth: metres; target depths above it become 0 (not scored by the loss or the validation),
+            0 = keep all. Far pixels dominate a loss in square metres (on the synthetic world the 6 % beyond 50 m
+            outweigh the rest); KITTI Depth Completion's ground truth rarely exceeds 80 m.
         max_frames: use at most this many training frames (the first ones of the split), 0 = all.
     """
 
@@ -77,6 +80,7 @@ class ScadcDataConfig:
     rotate_deg: float = 5.0
     flip: bool = True
     max_input_depth: float = 0.0
+    max_target_depth: float = 0.0
     max_frames: int = 0
 
 
@@ -189,6 +193,8 @@ class ScadcFrames(Dataset):
         if self.cfg.max_input_depth > 0:
             for key in ("stereo", "lidar"):
                 maps[key][maps[key] > self.cfg.max_input_depth] = 0
+        if self.cfg.max_target_depth > 0:
+            maps["target"][maps["target"] > self.cfg.max_target_depth] = 0
         return maps
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
