@@ -1,6 +1,7 @@
 # SCADC CPU preset for the synthetic world (depthseg train-depth): learns in a few minutes on 2 cores.
-# Deviations from the released network, both needed to train in minutes (see the README's SCADC section):
-# residual heads (start at the fused input D_f) and a one-channel sigmoid confidence with the sparsity normaliser.
+# Deviations from the released network and recipe, each measured in the README's SCADC section: residual heads
+# (start at the fused input D_f), a one-channel sigmoid confidence with the sparsity normaliser, Lc weighted 100,
+# SGBM's holes filled from the lidar map, targets beyond 80 m unscored, gradient norm clipped at 100, poly schedule.
 train:
   steps: 300
   epochs: 1
@@ -12,14 +13,14 @@ train:
   weight_decay: 0.0005
   betas: [0.9, 0.999]
   eps: 1.0e-08
-  schedule: constant
+  schedule: poly            # lr -> 0: the last weights and BatchNorm statistics agree
   poly_power: 0.9
   step_gamma: 0.9
   step_every: 0
   step_every_epochs: 0
   warmup_steps: 0
   warmup_factor: 0.001
-  grad_clip: 0.0
+  grad_clip: 100.0          # SGBM outliers give gradient spikes that saturate the confidence
   amp: none
   sync_bn: false
   find_unused_parameters: false
@@ -46,7 +47,7 @@ model:
   residual_heads: true
   guide_sigma: 0.85
   confidence_loss: all
-  confidence_loss_weight: 1.0
+  confidence_loss_weight: 100.0   # Lc (values in [0, 1]) against depth terms in m^2
   fill_holes: true          # SGBM has holes: they take the lidar map's value (not 0 m)
 data:
   root: runs/demo/rgbd
@@ -63,7 +64,7 @@ data:
   rotate_deg: 0.0
   flip: true
   max_input_depth: 0.0
-  max_target_depth: 0.0
+  max_target_depth: 80.0    # the 6 % of pixels beyond 50 m would dominate the loss
   max_frames: 0
 post:
   recalibrate_bn: false          # true: also write checkpoints/recalibrated.pt (see the README)
