@@ -187,6 +187,35 @@ def test_scadc_source_writes_depth_and_confidence(tmp_path):
     assert named.name == "mine" and named.requires == ("sgbm", "sgbm")
 
 
+def test_scadc_source_output_is_bounded_by_the_network_around_each_pixel(tmp_path):
+    """A checkpoint trained at another size: the full-size fusion keeps the inputs' detail but never leaves the
+    range of the network's own output over the 3x3 low-resolution pixels around each pixel."""
+    import cv2
+
+    from depthseg.completion.task import load_trained
+    from depthseg.depth.frame import load_frame
+
+    root = tmp_path / "data"
+    ids = make_dataset(root)
+    ckpt = _checkpoint(tmp_path, root)
+    source = build_source(f"scadc?checkpoint={ckpt}")
+    frame = load_frame(DatasetLayout(root), ids["val"][0], inputs=source.requires)
+    stereo = frame.inputs["sgbm"].copy()
+    stereo[:, W // 2 + 1:] += 40.0  # a far wall right of an edge that falls between the low-resolution pixels
+    frame = dataclasses.replace(frame, inputs={"sgbm": stereo, "ipbasic": frame.inputs["ipbasic"]})
+    depth = source.compute(frame)
+    model, _ = load_trained(ckpt)
+    small = [cv2.resize(m, (48, 32), interpolation=cv2.INTER_NEAREST) for m in (stereo, frame.inputs["ipbasic"],
+                                                                               frame.sparse_depth)]
+    with torch.no_grad():
+        net = model.eval()(*(torch.from_numpy(m)[None, None] for m in small)).depth[0, 0].numpy()
+    box = np.ones((3, 3), np.uint8)
+    lo = cv2.resize(cv2.erode(net, box), (W, H), interpolation=cv2.INTER_NEAREST)
+    hi = cv2.resize(cv2.dilate(net, box), (W, H), interpolation=cv2.INTER_NEAREST)
+    assert (depth >= lo - 1e-3).all() and (depth <= hi + 1e-3).all()
+    assert not np.allclose(depth, cv2.resize(net, (W, H), interpolation=cv2.INTER_LINEAR), atol=0.05)  # detail kept
+
+
 def test_scadc_source_refusals(tmp_path):
     with pytest.raises(DepthsegError, match="exactly one"):
         build_source("scadc")

@@ -13,7 +13,9 @@ output folder; default ``scadc``, or ``scadc-official``). The source ``requires`
 A checkpoint trained on resized frames (``data.resize``) runs at that size: the inputs are resized with nearest
 neighbours, and the outputs brought back to the frame's size bilinearly. For residual heads the fusion is then
 recomputed at full resolution, ``(1 - c) * D_stereo + c * D_lidar + correction`` with the upsampled confidence
-``c`` and the upsampled correction ``S_last - D_f``, so that the inputs' full-resolution detail is kept. Input
+``c`` and the upsampled correction ``S_last - D_f``, so that the inputs' full-resolution detail is kept, and
+bounded by the minimum and maximum of the network's output over the 3x3 pixels around each (so that an edge's
+correction cannot land on the other side of the edge). Input
 depths above the checkpoint's ``data.max_input_depth`` (when set) become 0, as in training; with the model's
 ``fill_holes`` each input's holes take the other input's value, as the network does. The network is the
 fast inference form (:meth:`scadc.SCADC.optimize_for_inference`) on the CPU.
@@ -162,7 +164,13 @@ class ScadcSource(DepthSource):
             up = lambda a: cv2.resize(a, (W, H), interpolation=cv2.INTER_LINEAR)  # noqa: E731
             conf = np.clip(up(conf), 0.0, 1.0)
             if self.residual:
-                depth = (1.0 - conf) * stereo + conf * lidar + up(depth - fused)
+                full = (1.0 - conf) * stereo + conf * lidar + up(depth - fused)
+                # bounded by the network's own output around each pixel: at an edge the upsampled correction of one
+                # side would otherwise land on the other (a -40 m correction on an 18 m wall gives 0 m)
+                box = np.ones((3, 3), np.uint8)
+                lo = cv2.resize(cv2.erode(depth, box), (W, H), interpolation=cv2.INTER_NEAREST)
+                hi = cv2.resize(cv2.dilate(depth, box), (W, H), interpolation=cv2.INTER_NEAREST)
+                depth = np.clip(full, lo, hi)
             else:
                 depth = up(depth)
         self._last = (frame.frame_id, conf.astype(np.float32))
