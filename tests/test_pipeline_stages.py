@@ -80,3 +80,33 @@ def test_an_interrupted_stage_that_cannot_continue_starts_clean(tmp_path):
 def test_stages_must_read_only_from_earlier_ones(tmp_path):
     with pytest.raises(ValueError, match="do not come before it"):
         Pipeline([Stage("b", ("b",), after=("a",)), Stage("a", ("a",))], tmp_path, "x")
+
+
+def test_a_changed_config_file_or_code_reruns_the_stage(tmp_path):
+    state = tmp_path / "stages"
+    config = tmp_path / "c.yaml"
+    config.write_text("lr: 1\n")
+    stages = [Stage("train", ("train", "--config", str(config)), outputs=(tmp_path / "trained",)),
+              Stage("report", ("report",), outputs=(tmp_path / "report",), after=("train",))]
+    Pipeline(stages, state, "demo", salt="code-1").run(FakeRunner(tmp_path))
+    assert [a for _, a in Pipeline(stages, state, "demo", salt="code-1").plan()] == ["skip", "skip"]
+    config.write_text("lr: 2\n")  # same command line, other contents
+    assert [a for _, a in Pipeline(stages, state, "demo", salt="code-1").plan()] == ["run", "run"]
+    Pipeline(stages, state, "demo", salt="code-1").run(FakeRunner(tmp_path))
+    assert [a for _, a in Pipeline(stages, state, "demo", salt="code-2").plan()] == ["run", "run"]
+
+
+def test_code_fingerprint_changes_with_any_source_file(tmp_path):
+    from depthseg.pipeline.stages import PACKAGES, _package_roots, code_fingerprint
+
+    assert set(_package_roots()) == set(PACKAGES)
+    (tmp_path / "pkg" / "sub").mkdir(parents=True)
+    (tmp_path / "pkg" / "a.py").write_text("x = 1\n")
+    (tmp_path / "pkg" / "sub" / "b.py").write_text("y = 1\n")
+    (tmp_path / "pkg" / "notes.txt").write_text("not code\n")
+    roots = {"pkg": tmp_path / "pkg"}
+    first = code_fingerprint(roots)
+    (tmp_path / "pkg" / "notes.txt").write_text("changed\n")
+    assert code_fingerprint(roots) == first
+    (tmp_path / "pkg" / "sub" / "b.py").write_text("y = 2\n")
+    assert code_fingerprint(roots) != first

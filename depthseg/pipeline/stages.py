@@ -2,7 +2,8 @@
 training resumes, and a stage whose command or inputs changed runs again together with everything after it.
 
 Each stage is one ``depthseg`` command line. Its record, ``<state>/<name>.json``, holds the stage's key (a
-hash of its command line and of the keys of the stages it reads from), its status (``running`` or ``done``),
+hash of its command line, of the contents of the YAML configs it names, of the code that runs it, see
+:func:`code_fingerprint`, and of the keys of the stages it reads from), its status (``running`` or ``done``),
 its seconds and the exit status. A stage is skipped when its record says ``done`` with the same key. Otherwise
 its outputs are removed first, except for an interrupted stage with the same key whose command continues by
 itself (a training stage with ``--resume auto``, a depth stage that keeps the maps it already wrote).
@@ -71,8 +72,43 @@ class StageResult:
     skipped: bool
 
 
-def stage_keys(stages: Sequence[Stage]) -> dict[str, str]:
-    """Each stage's key: a hash of its command and of the keys of the stages it reads from."""
+PACKAGES = ("depthseg", "scadc", "ssma")
+
+
+def _package_roots() -> dict[str, Path]:
+    import importlib.util
+
+    roots = {}
+    for package in PACKAGES:
+        spec = importlib.util.find_spec(package)
+        if spec is not None and spec.submodule_search_locations:
+            roots[package] = Path(next(iter(spec.submodule_search_locations)))
+    return roots
+
+
+def code_fingerprint(roots: dict[str, Path] | None = None) -> str:
+    """A hash of the Python source of the packages the stages run (``depthseg``, ``scadc``, ``ssma``, or
+    ``roots``: name -> folder): results made by other code are not reused."""
+    digest = hashlib.sha256()
+    for package, root in (roots if roots is not None else _package_roots()).items():
+        for path in sorted(root.rglob("*.py")):
+            digest.update(f"{package}/{path.relative_to(root).as_posix()}\0".encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _config_digests(argv: Sequence[str]) -> list[str]:
+    """The contents' hashes of the YAML files a command line names (``--config F``)."""
+    out = []
+    for arg in argv:
+        if arg.endswith((".yaml", ".yml")) and Path(arg).is_file():
+            out.append(hashlib.sha256(Path(arg).read_bytes()).hexdigest()[:16])
+    return out
+
+
+def stage_keys(stages: Sequence[Stage], salt: str = "") -> dict[str, str]:
+    """Each stage's key: a hash of ``salt`` (the code's fingerprint), its command, the configs it names and the
+    keys of the stages it reads from."""
     keys: dict[str, str] = {}
     for s in stages:
         unknown = [a for a in s.after if a not in keys]
@@ -80,7 +116,7 @@ def stage_keys(stages: Sequence[Stage]) -> dict[str, str]:
             raise ValueError(f"stage {s.name} reads from {unknown}, which do not come before it")
         if s.name in keys:
             raise ValueError(f"two stages named {s.name}")
-        blob = json.dumps([s.argv, [keys[a] for a in s.after]])
+        blob = json.dumps([salt, s.argv, _config_digests(s.argv), [keys[a] for a in s.after]])
         keys[s.name] = hashlib.sha256(blob.encode()).hexdigest()[:16]
     return keys
 
@@ -120,11 +156,12 @@ class Pipeline:
         stages: in order; ``after`` names only earlier stages.
         state_dir: where the stage records live.
         label: prefix of the printed stage lines (``demo``, ``run``).
+        salt: enters every key; default :func:`code_fingerprint` (after a code change every stage runs again).
     """
 
-    def __init__(self, stages: Sequence[Stage], state_dir: Path, label: str) -> None:
+    def __init__(self, stages: Sequence[Stage], state_dir: Path, label: str, salt: str | None = None) -> None:
         self.stages, self.state_dir, self.label = list(stages), Path(state_dir), label
-        self.keys = stage_keys(self.stages)
+        self.keys = stage_keys(self.stages, code_fingerprint() if salt is None else salt)
 
     def record_path(self, stage: Stage) -> Path:
         return self.state_dir / f"{stage.name}.json"
