@@ -150,8 +150,10 @@ class ScadcSource(DepthSource):
         if self.max_input_depth > 0:
             stereo = np.where(stereo > self.max_input_depth, np.float32(0), stereo)
             lidar = np.where(lidar > self.max_input_depth, np.float32(0), lidar)
-        if self.fill_holes:  # as the network does (scadc.fill_holes), so that the full-size fusion below agrees
-            stereo, lidar = np.where(stereo > 0, stereo, lidar), np.where(lidar > 0, lidar, stereo)
+        if self.fill_holes:  # as the network does, so that the full-size fusion below agrees
+            from scadc import fill_holes
+
+            stereo, lidar = (t.numpy() for t in fill_holes(torch.from_numpy(stereo), torch.from_numpy(lidar)))
         H, W = frame.shape
         rh, rw = self.resize if all(self.resize) else (H, W)
         small = [cv2.resize(m, (rw, rh), interpolation=cv2.INTER_NEAREST) if (rh, rw) != (H, W) else m

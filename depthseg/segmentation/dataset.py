@@ -46,7 +46,8 @@ def raw_map_path(layout: DatasetLayout, spec: str, frame_id: str) -> Path:
     raise DepthsegError(f"raw map {spec!r}: expected velodyne_raw, groundtruth, dense or depth/<source>")
 
 
-def _raw_map_hint(layout: DatasetLayout, spec: str) -> str:
+def raw_map_hint(layout: DatasetLayout, spec: str) -> str:
+    """The command that writes a missing raw map (for its error message)."""
     if spec.startswith("depth/"):
         return f"write it with `depthseg depth --data {layout.root} --source {spec[len('depth/'):]}`"
     return {"velodyne_raw": "written by `depthseg match-raw`",
@@ -130,7 +131,7 @@ class SegmentationDataset(Dataset):
             for key, spec in self.raw_maps.items():
                 path = raw_map_path(self.layout, spec, frame_id)
                 if key not in self.optional_maps and not path.is_file():
-                    raise DepthsegError(f"{path}: {key} map not found ({_raw_map_hint(self.layout, spec)})")
+                    raise DepthsegError(f"{path}: {key} map not found ({raw_map_hint(self.layout, spec)})")
 
     def __len__(self) -> int:
         return len(self.frame_ids)

@@ -69,9 +69,9 @@ class FramePredictor:
         device: where to run it.
         scale: the network sees the image resized by this factor (a model trained on downscaled frames); its
             logits are resized back (bilinear) before the argmax, depth maps are resized with nearest resampling.
-        completion_maps: for ``"completion"``: the dataset folders (relative to its root) of ``stereo``,
-            ``lidar`` and ``sparse``, e.g. ``{"stereo": "depth/sgbm", "lidar": "depth/ipbasic", "sparse":
-            "velodyne_raw"}``.
+        completion_maps: for ``"completion"``: the dataset maps of ``stereo``, ``lidar`` and ``sparse`` as
+            :func:`depthseg.segmentation.dataset.raw_map_path` names them, e.g. ``{"stereo": "depth/sgbm",
+            "lidar": "depth/ipbasic", "sparse": "velodyne_raw"}``.
     """
 
     def __init__(self, model: torch.nn.Module, modalities: tuple[str, ...] = ("rgb",), encoding=None,
@@ -166,11 +166,13 @@ class FramePredictor:
         rgb = read_rgb(layout.image_2(frame_id))
         depth = maps = None
         if self.needs_completion_maps:
+            from depthseg.segmentation.dataset import raw_map_hint, raw_map_path
+
             maps = {}
-            for key, folder in self.completion_maps.items():
-                path = layout.root / folder / f"{frame_id}.png"
+            for key, spec in self.completion_maps.items():
+                path = raw_map_path(layout, spec, frame_id)
                 if not path.is_file():
-                    raise DepthsegError(f"{path}: missing; the model's SCADC reads {folder}/ for frame {frame_id}")
+                    raise DepthsegError(f"{path}: {key} map not found ({raw_map_hint(layout, spec)})")
                 maps[key] = read_depth_png(path)
         if self.needs_depth:
             if depth_source is None:
@@ -213,7 +215,7 @@ def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> FramePredicto
     if not path.is_file():
         raise DepthsegError(f"{path}: checkpoint not found")
     try:
-        from depthseg.segmentation.build import model_from_checkpoint
+        from depthseg.segmentation.build import dataset_options, model_from_checkpoint
     except ImportError as e:  # the segmentation training code is not in this tree
         raise DepthsegError(f"{path}: this build has no segmentation model builder ({e})") from None
     built = model_from_checkpoint(path, device=device)
@@ -221,8 +223,8 @@ def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> FramePredicto
     completion_maps = None
     if cfg.model.arch == "scadc_ssma":  # SCADC inside: the dataset's raw SCADC inputs, not an encoded depth map
         inputs = ("rgb", "completion")
-        completion_maps = {"stereo": f"depth/{cfg.joint.stereo_source}", "lidar": f"depth/{cfg.joint.lidar_source}",
-                           "sparse": "velodyne_raw"}
+        raw_maps = dataset_options(cfg)["raw_maps"]  # the maps its training read (without its depth target)
+        completion_maps = {key: raw_maps[key] for key in COMPLETION_MAPS}
     else:
         inputs = MODALITY_INPUTS[built.modality]
     segmenter = FramePredictor(built.model, modalities=inputs, encoding=built.encoding if "depth" in inputs else None,
