@@ -10,6 +10,7 @@ import pytest
 
 from depthseg.cli import main
 from depthseg.data.layout import DatasetLayout
+from depthseg.errors import DepthsegError
 
 from .synth_fixtures import tiny_world  # noqa: F401
 from .test_match_raw import args_for, build_tree, synthetic_source
@@ -101,3 +102,102 @@ def test_folds_are_drive_grouped(tree, tmp_path, capsys):
     assert "--folds 4: only 3 drive(s) have frames, so at most 3 folds" in capsys.readouterr().err
     assert main(args_for(tree, tmp_path / "one", "--folds", "1")) == 2
     assert "--folds 1: needs at least 2 folds" in capsys.readouterr().err
+
+
+def test_a_three_part_ratio_writes_a_drive_disjoint_test_split(tree, tmp_path, capsys):
+    from depthseg.completion.data import training_frames
+
+    out = tmp_path / "rgbd"
+    assert main(args_for(tree, out, "--ratio", "1:1:1")) == 0
+    layout = DatasetLayout(out)
+    train, val, held_out = _split(out)
+    test, test_drives = layout.read_split("test"), layout.read_test_drives()
+    drive_of = {v: k for k, v in FRAME_OF.items()}
+    assert len(train) == len(val) == len(test) == 1 and sorted(train + val + test) == sorted(FRAME_OF.values())
+    assert test_drives == [drive_of[test[0]]]
+    assert held_out == sorted([drive_of[val[0]], *test_drives])  # val_drives.txt: every held-out drive
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["summary"]["test"] == 1 and manifest["splits"]["test_drives"] == test_drives
+    assert manifest["splits"]["val_drives"] == held_out and manifest["options"]["ratio"] == "1:1:1"
+    assert {f["split"] for f in manifest["frames"] if f["id"] in test} == {"test"}
+    printed = capsys.readouterr().out
+    assert "train 1, val 1, test 1 (1.00:1:1.00)" in printed
+    assert f"test drives (1, in splits/test_drives.txt): {test_drives[0]}" in printed
+    assert "held-out drives (val and test, 2, in splits/val_drives.txt" in printed
+    # depth-network training leaves out the test drives as well as the val drives
+    layout.split_file("all").write_text("".join(f"{f}\n" for f in sorted(FRAME_OF.values())))
+    assert training_frames(layout, "all") == (train, 2)
+    assert training_frames(layout, "train") == (train, 0)
+
+
+def test_a_two_part_ratio_writes_no_test_split(tree, tmp_path, capsys):
+    out = tmp_path / "rgbd"
+    assert main(args_for(tree, out, "--ratio", "2:1")) == 0
+    layout = DatasetLayout(out)
+    assert not layout.split_file("test").exists() and not layout.test_drives_file.exists()
+    assert "test" not in json.loads((out / "manifest.json").read_text())["summary"]
+    assert ", test" not in capsys.readouterr().out
+    with pytest.raises(DepthsegError, match="test.txt: split file not found .*--ratio TRAIN:VAL:TEST"):
+        layout.read_split("test")
+    with pytest.raises(DepthsegError, match="test_drives.txt: test drive list not found"):
+        layout.read_test_drives()
+
+
+@pytest.mark.parametrize("ratio, message", [
+    ("6:1:x", "--ratio '6:1:x': expected TRAIN:VAL or TRAIN:VAL:TEST with whole numbers"),
+    ("6:1:2:3", "--ratio '6:1:2:3': expected TRAIN:VAL or TRAIN:VAL:TEST with whole numbers"),
+    ("6:1:-2", "--ratio '6:1:-2': train part must be positive and the other parts not negative"),
+])
+def test_bad_ratios_are_one_line_errors(tree, tmp_path, capsys, ratio, message):
+    assert main(args_for(tree, tmp_path / "bad", "--ratio", ratio)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err and not (tmp_path / "bad").exists()
+
+
+def test_three_splits_need_three_drives(tree, tmp_path, capsys):
+    mapping = tree["mapping"]
+    mapping.write_text(mapping.read_text().replace(f"2011_09_26 {D3} 0000000007", ""))
+    assert main(args_for(tree, tmp_path / "few", "--ratio", "6:1:2")) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert err.endswith("--ratio 6:1:2: train, val and test need at least 3 drives with matched frames, found 2")
+    assert not (tmp_path / "few").exists() and not list(tmp_path.glob(".few*"))
+    assert main(args_for(tree, tmp_path / "frames", "--ratio", "6:1:2", "--split-by", "frame")) == 2
+    assert "--ratio 6:1:2: the val and test splits would be empty (train 2, val 0, test 0 frames); 3 splits need " \
+           "more frames" in capsys.readouterr().err
+    assert main(args_for(tree, tmp_path / "noval", "--ratio", "1:0:1")) == 0  # two splits: two drives do
+    assert len(DatasetLayout(tmp_path / "noval").read_split("test")) == 1
+
+
+def test_test_split_with_named_drives_dc_frames_and_folds(tree, tmp_path, capsys):
+    out = tmp_path / "named"
+    assert main(args_for(tree, out, "--test-drives", "2011_09_26_drive_0003", "--val-drives", D1)) == 0
+    train, val, held_out = _split(out)
+    assert (train, val, DatasetLayout(out).read_split("test")) == ([FRAME_OF[D2]], [FRAME_OF[D1]], [FRAME_OF[D3]])
+    assert held_out == [D1, D3] and DatasetLayout(out).read_test_drives() == [D3]
+    assert "split by --val-drives (1 named), --test-drives (1 named): train 1, val 1, test 1" in capsys.readouterr().out
+    assert main(args_for(tree, tmp_path / "a", "--test-drives", D3, "--ratio", "6:1:2")) == 2
+    assert "--test-drives names the test drives itself; give --ratio TRAIN:VAL, not 6:1:2" in capsys.readouterr().err
+    assert main(args_for(tree, tmp_path / "b", "--test-drives", D3, "--val-drives", D3)) == 2
+    assert "also named by --val-drives" in capsys.readouterr().err
+    assert main(args_for(tree, tmp_path / "c", "--test-drives", D3, "--split-by", "frame")) == 2
+    assert "--test-drives names the test drives itself; it does not combine with --split-by frame" in \
+        capsys.readouterr().err
+    # dc: the published list's drive 0002 goes to val first, test comes from the other two
+    out = tmp_path / "dc"
+    assert main(args_for(tree, out, "--split-by", "dc", "--ratio", "1:1:1")) == 0
+    assert _split(out)[1] == [FRAME_OF[D2]] and DatasetLayout(out).read_test_drives() in ([D1], [D3])
+    # frame: a three-way random frame split
+    out = tmp_path / "frame"
+    assert main(args_for(tree, out, "--split-by", "frame", "--ratio", "1:1:1")) == 0
+    train, val, _ = _split(out)
+    assert len(train) == len(val) == len(DatasetLayout(out).read_split("test")) == 1
+    # folds: over the train and val drives only
+    out = tmp_path / "folds"
+    assert main(args_for(tree, out, "--ratio", "1:1:1", "--folds", "2")) == 0
+    layout = DatasetLayout(out)
+    fold_drives = [layout.fold_split_file(k, "val_drives").read_text().split() for k in range(2)]
+    assert sorted(d for f in fold_drives for d in f) == sorted(set(FRAME_OF) - set(layout.read_test_drives()))
+    assert "the folds split the train and val drives only" in capsys.readouterr().out
+    assert main(args_for(tree, tmp_path / "f3", "--ratio", "1:1:1", "--folds", "3")) == 2
+    assert "--folds 3: only 2 drive(s) have frames, so at most 2 folds" in capsys.readouterr().err

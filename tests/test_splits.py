@@ -114,3 +114,65 @@ def test_shards_partition_the_frames_whatever_their_order():
     for bad in ("0/4", "5/4", "1", "a/b", "1/0", "-1/4"):
         with pytest.raises(DepthsegError, match="--shard"):
             parse_shard(bad)
+
+
+def test_parse_ratio_with_a_test_part():
+    assert parse_ratio("6:1:2") == (6, 1, 2) and parse_ratio("6:1:0") == (6, 1, 0)
+    for bad in ("6:1:x", "6:1:2:3", "6:1:-2", "0:1:1"):
+        with pytest.raises(DepthsegError, match="--ratio"):
+            parse_ratio(bad)
+
+
+def _best_reachable(sizes, target):
+    from itertools import combinations
+
+    sums = {sum(c) for r in range(1, len(sizes) + 1) for c in combinations(sizes, r)}
+    return min(abs(s - target) for s in sums)
+
+
+def test_test_drives_come_first_then_val_among_the_others_closest_to_the_ratio():
+    from depthseg.data.splits import pick_test_drives
+
+    sizes = {"d0": 30, "d1": 25, "d2": 20, "d3": 17, "d4": 13, "d5": 10, "d6": 9, "d7": 8, "d8": 6, "d9": 2}
+    groups = {d: [f"{d}_{k}" for k in range(n)] for d, n in sizes.items()}
+    tests = set()
+    for seed in range(5):
+        test_drives = pick_test_drives(groups, (6, 1, 2), seed, keep=2)
+        assert sum(sizes[d] for d in test_drives) == 31  # 140 * 2 / 9, reachable exactly
+        rest = {d: v for d, v in groups.items() if d not in test_drives}
+        train, val = split_by_drive(rest, (6, 1, 2), seed, total=140)
+        # val: the count closest to 140 / 9 = 16 that the other drives reach
+        assert abs(len(val) - 16) == _best_reachable([sizes[d] for d in rest], 16)
+        test = [f for d in test_drives for f in groups[d]]
+        assert len(train) + len(val) + len(test) == 140 and train and val
+        for frames in groups.values():
+            assert len({"train" if f in train else "val" if f in val else "test" for f in frames}) == 1
+        assert pick_test_drives(groups, (6, 1, 2), seed, keep=2) == test_drives
+        tests.add(tuple(test_drives))
+    assert len(tests) > 1  # the seed matters
+
+
+def test_test_drives_leave_the_other_splits_a_drive_or_refuse():
+    from depthseg.data.splits import pick_test_drives
+
+    groups = {"a": ["a1"], "b": ["b1", "b2"], "c": ["c1", "c2", "c3"]}
+    for seed in range(4):  # 10 of 12 parts to test, yet val and train keep a drive each
+        assert len(pick_test_drives(groups, (1, 1, 10), seed, keep=2)) == 1
+    assert len(pick_test_drives(groups, (1, 1, 1), 0, exclude=["c"], keep=1)) == 1
+    with pytest.raises(DepthsegError, match="train and test need at least 2 drives .* besides the validation"):
+        pick_test_drives(groups, (1, 1, 1), 0, exclude=["c", "b"], keep=1)
+    with pytest.raises(DepthsegError, match=r"--ratio 1:1:1: train, val and test need at least 3 drives with "
+                                            r"matched frames, found 2"):
+        pick_test_drives({"a": ["a1"], "b": ["b1"]}, (1, 1, 1), 0, keep=2)
+
+
+def test_three_way_frame_split():
+    from depthseg.data.splits import split_frames_with_test
+
+    ids = [f"{i:06d}_10" for i in range(140)]
+    train, val, test = split_frames_with_test(ids, (6, 1, 2), seed=3)
+    assert (len(train), len(val), len(test)) == (93, 16, 31)
+    assert sorted(train + val + test) == ids and len(set(train) | set(val) | set(test)) == 140
+    assert split_frames_with_test(list(reversed(ids)), (6, 1, 2), seed=3) == (train, val, test)
+    assert split_frames_with_test(ids, (6, 1), seed=3) == (*split_by_frame(ids, (6, 1), seed=3), [])
+    assert [len(s) for s in split_frames_with_test(ids[:3], (1, 1, 10), seed=0)] == [1, 1, 1]

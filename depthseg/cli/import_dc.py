@@ -46,7 +46,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strict", action="store_true", help="stop with an error at the first frame that fails")
     p.add_argument("--holdout-drives", type=Path, default=None, metavar="FILE",
                    help="drives a depth network must not train on, one a line (e.g. the segmentation dataset's "
-                        "splits/val_drives.txt): added to splits/val_drives.txt, which train-depth excludes")
+                        "splits/val_drives.txt, its held-out val and test drives): added to splits/val_drives.txt, "
+                        "which train-depth excludes")
 
 
 def read_drive_list(path: Path) -> tuple[str, ...]:

@@ -1,5 +1,5 @@
 """Match KITTI Semantics frames to KITTI Raw (lidar, right image, calibration) through the devkit mapping and
-write an RGB-D dataset with a train/val split.
+write an RGB-D dataset with a train/val (and optionally test) split.
 
 example:
   depthseg match-raw --semantics data_semantics --raw kitti_raw \\
@@ -30,12 +30,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="drive: no drive in both splits (default); frame: plain random split as in the paper; "
                         "dc: KITTI Depth Completion's validation drives (from --depth-annotated's val/ folder, "
                         "else the published 13) go to val first, then whole drives up to --ratio")
-    p.add_argument("--ratio", default="6:1", help="train:val ratio (default 6:1)")
+    p.add_argument("--ratio", default="6:1", metavar="TRAIN:VAL[:TEST]",
+                   help="split ratio (default 6:1, no test split as in the paper); a TEST part above 0 also writes "
+                        "a test split of whole drives, chosen before val (with --split-by frame: of frames)")
     p.add_argument("--val-drives", default=None, metavar="LIST",
                    help="exactly these drives form val: comma-separated (2011_09_26_drive_0005_sync,...) or @FILE "
                         "with one a line")
+    p.add_argument("--test-drives", default=None, metavar="LIST",
+                   help="exactly these drives form a test split (as --val-drives; with --ratio TRAIN:VAL)")
     p.add_argument("--folds", type=int, default=0, metavar="K",
-                   help="also write K drive-grouped folds to splits/fold_<k>/{train,val}.txt (k = 0..K-1)")
+                   help="also write K drive-grouped folds to splits/fold_<k>/{train,val}.txt (k = 0..K-1), over the "
+                        "train and val drives only (never the test drives)")
     p.add_argument("--depth-annotated", type=Path, default=None,
                    help="KITTI Depth Completion data_depth_annotated folder: copy its ground truth when present")
     p.add_argument("--dense-depth", type=Path, default=None,
@@ -63,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         right_lidar=args.right_lidar, overwrite=args.overwrite, workers=args.workers, strict=args.strict,
         max_image_diff=args.max_image_diff, min_x=args.min_x,
         val_drives=tuple(parse_drive_list(args.val_drives)) if args.val_drives else (), folds=args.folds,
+        test_drives=tuple(parse_drive_list(args.test_drives, "--test-drives")) if args.test_drives else (),
     )
     manifest = match_raw(opts, argv=sys.argv)
     print(format_summary(manifest))

@@ -2,9 +2,10 @@
 
 The inputs are depth maps already in the dataset (``depthseg depth --source sgbm`` and ``--source ipbasic``, or
 imported ones), named by ``data.stereo`` and ``data.lidar``. Training frames of drives listed in the dataset's
-``splits/val_drives.txt`` are left out. Exit status: 0 when finished, 130/143 after a clean checkpoint on
-SIGINT/SIGTERM (continue with --resume auto), 2 on a user error or a non-finite loss. With post.recalibrate_bn a
-completed run also writes checkpoints/recalibrated.pt (BatchNorm statistics re-estimated with the final weights).
+``splits/val_drives.txt`` (its held-out val and test drives) are left out. Exit status: 0 when finished, 130/143
+after a clean checkpoint on SIGINT/SIGTERM (continue with --resume auto), 2 on a user error or a non-finite loss.
+With post.recalibrate_bn a completed run also writes checkpoints/recalibrated.pt (BatchNorm statistics re-estimated
+with the final weights).
 
 examples:
   depthseg train-depth --config configs/scadc_synth.yaml data.root=runs/demo/rgbd train.output_dir=runs/scadc

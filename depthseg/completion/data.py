@@ -19,9 +19,9 @@ engine seeds per sample (:class:`depthseg.engine.seeding.SeededSamples`), so a s
 on the run's seed, the epoch and the sample index.
 
 Leakage rule: the training frames are ``splits/<train_split>.txt`` minus every frame of a drive listed in
-``splits/val_drives.txt`` when that file exists (a depth network whose maps feed an evaluation on this dataset's
-validation drives must never have trained on them). A frame's drive is its calibration's ``source.drive``, or the
-``<date>_drive_NNNN_sync`` part of its id.
+``splits/val_drives.txt`` when that file exists: the held-out drives, val and test (a depth network whose maps feed
+an evaluation on this dataset's validation or test drives must never have trained on them). A frame's drive is its
+calibration's ``source.drive``, or the ``<date>_drive_NNNN_sync`` part of its id.
 """
 
 from __future__ import annotations
@@ -98,7 +98,8 @@ def frame_drive(layout: DatasetLayout, frame_id: str) -> str | None:
 
 
 def training_frames(layout: DatasetLayout, split: str) -> tuple[list[str], int]:
-    """The frames of ``split`` without those of the validation drives (the leakage rule of the module doc).
+    """The frames of ``split`` without those of the held-out (val and test) drives (the leakage rule of the module
+    doc).
 
     Returns:
         (frame ids, how many were excluded).

@@ -12,8 +12,11 @@
     OUT/calib/<id>.json             K, P2, P3, baseline, image size, source date/drive/frame (:meth:`read_calib`)
     OUT/depth/<source>/<id>.png     depth maps of a depth source (``depthseg depth``)
     OUT/splits/{train,val}.txt      frame ids, one a line
-    OUT/splits/val_drives.txt       the drives of the val frames, one a line (keep them out of depth training)
-    OUT/splits/fold_<k>/{train,val,val_drives}.txt  drive-grouped k-fold splits (``--folds K``)
+    OUT/splits/test.txt             frame ids of the test split (``match-raw --ratio TRAIN:VAL:TEST``), when asked
+    OUT/splits/val_drives.txt       the held-out drives (val and test), one a line (keep them out of depth training)
+    OUT/splits/test_drives.txt      the drives of the test frames, one a line, when there is a test split
+    OUT/splits/fold_<k>/{train,val,val_drives}.txt  drive-grouped k-fold splits of the train and val drives
+                                    (``--folds K``)
     OUT/manifest.json               every frame with its provenance, checks and outcome
 
 ``<id>`` is the KITTI Semantics name, e.g. ``000002_10`` (``match-raw``), or ``<drive>_<frame>``, e.g.
@@ -30,7 +33,7 @@ from pathlib import Path
 from depthseg.data.calib import FrameCalib
 from depthseg.errors import DepthsegError
 
-SPLITS = ("train", "val")
+SPLITS = ("train", "val", "test")  # test is optional: only match-raw --ratio TRAIN:VAL:TEST writes it
 
 # The optional ground truth folders and the flag that fills each (match-raw, import-dc and add-gt take the same).
 GROUND_TRUTH_FLAGS = {"groundtruth": ("--depth-annotated", "data_depth_annotated"),
@@ -43,6 +46,11 @@ def ground_truth_hint(layout: DatasetLayout, kind: str) -> str:
     where = "" if (layout.root / kind).is_dir() else f"{layout.root / kind} does not exist; "
     return (f"{where}add it without losing depth/ with `depthseg add-gt --data {layout.root} {flag} <{folder}>`, "
             f"or match with {flag}")
+
+
+def _read_lines(path: Path) -> list[str]:
+    """The non-blank lines of a split or drive list, stripped."""
+    return [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
 
 
 @dataclass(frozen=True)
@@ -90,8 +98,8 @@ class DatasetLayout:
         return self.root / "splits" / "val_drives.txt"
 
     def read_val_drives(self) -> list[str]:
-        """The validation drives (``splits/val_drives.txt``): a depth network whose output feeds an evaluation on
-        this dataset must not train on them.
+        """The held-out drives, val and test (``splits/val_drives.txt``): a depth network whose output feeds an
+        evaluation on this dataset must not train on them.
 
         Raises:
             DepthsegError: the file is missing (a dataset written before the file existed: rerun its tool).
@@ -100,7 +108,23 @@ class DatasetLayout:
         if not path.is_file():
             raise DepthsegError(f"{path}: validation drive list not found (written by match-raw and import-dc; "
                                 f"rerun the tool that wrote {self.root})")
-        return [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
+        return _read_lines(path)
+
+    @property
+    def test_drives_file(self) -> Path:
+        return self.root / "splits" / "test_drives.txt"
+
+    def read_test_drives(self) -> list[str]:
+        """The drives of the test split (``splits/test_drives.txt``); also listed in ``splits/val_drives.txt``.
+
+        Raises:
+            DepthsegError: the file is missing (the dataset has no test split).
+        """
+        path = self.test_drives_file
+        if not path.is_file():
+            raise DepthsegError(f"{path}: test drive list not found ({self.root} has no test split; match-raw "
+                                f"--ratio TRAIN:VAL:TEST writes one)")
+        return _read_lines(path)
 
     @property
     def manifest(self) -> Path:
@@ -114,8 +138,10 @@ class DatasetLayout:
         """
         path = self.split_file(split)
         if not path.is_file():
-            raise DepthsegError(f"{path}: split file not found (is {self.root} a match-raw output?)")
-        ids = [line.strip() for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+            hint = "match-raw --ratio TRAIN:VAL:TEST writes one" if split == "test" else \
+                f"is {self.root} a match-raw output?"
+            raise DepthsegError(f"{path}: split file not found ({hint})")
+        ids = _read_lines(path)
         if not ids:
             raise DepthsegError(f"{path}: split {split!r} is empty")
         return ids

@@ -3,7 +3,8 @@
 For each mapping line that names a raw frame: find image_02, image_03, the Velodyne scan and the date's
 calibration; check that the semantics image and raw image_02 are the same picture; project the scan into
 the left camera (and optionally the right); convert labels to train ids; write everything in the layout of
-:mod:`depthseg.data.layout` with a train/val split and a manifest of every frame's provenance and checks.
+:mod:`depthseg.data.layout` with a train/val (and, with ``--ratio TRAIN:VAL:TEST``, test) split and a manifest of
+every frame's provenance and checks.
 
 The output is staged in a hidden sibling folder and renamed into place at the end, so an interrupted run
 leaves nothing half-written.
@@ -14,7 +15,7 @@ from __future__ import annotations
 import functools
 import shutil
 from collections import defaultdict
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -28,8 +29,10 @@ from depthseg.data.layout import DatasetLayout
 from depthseg.data.splits import (
     dc_val_drives,
     drive_folds,
+    has_test,
+    pick_test_drives,
     split_by_drive,
-    split_by_frame,
+    split_frames_with_test,
     split_preferring,
     split_with_val_drives,
 )
@@ -64,7 +67,10 @@ OUTCOME_TITLES = {
 
 @dataclass(frozen=True)
 class MatchOptions:
-    """Inputs and options of one match-raw run (paths as given by the user)."""
+    """Inputs and options of one match-raw run (paths as given by the user).
+
+    ``ratio`` is ``(train, val)`` or ``(train, val, test)`` parts; ``val_drives`` and ``test_drives`` name the
+    validation and test drives exactly (empty: chosen by ``split_by`` and ``ratio``)."""
 
     semantics: Path
     raw: Path
@@ -72,7 +78,7 @@ class MatchOptions:
     out: Path
     seed: int = 0
     split_by: str = "drive"
-    ratio: tuple[int, int] = (6, 1)
+    ratio: tuple[int, ...] = (6, 1)
     depth_annotated: Path | None = None
     dense_depth: Path | None = None
     right_lidar: bool = False
@@ -83,6 +89,7 @@ class MatchOptions:
     min_x: float = 0.0
     val_drives: tuple[str, ...] = ()
     folds: int = 0
+    test_drives: tuple[str, ...] = ()
 
 
 @dataclass
@@ -275,6 +282,17 @@ def _drive_groups(records: list[FrameRecord]) -> dict[str, list[str]]:
     return dict(groups)
 
 
+def _check_named_drives(flag: str, drives: tuple[str, ...], opts: MatchOptions, lines: list[MappingLine]) -> None:
+    if opts.split_by == "frame":
+        what = "validation" if flag == "--val-drives" else "test"
+        raise DepthsegError(f"{flag} names the {what} drives itself; it does not combine with --split-by frame")
+    known = {ln.ref.drive for ln in lines if ln.ref is not None}
+    unknown = [d for d in drives if d not in known]
+    if unknown:
+        raise DepthsegError(f"{flag} {', '.join(unknown)}: no line of {opts.mapping} names "
+                            f"{'this drive' if len(unknown) == 1 else 'these drives'}")
+
+
 def check_split_options(opts: MatchOptions, lines: list[MappingLine]) -> None:
     """Refuse split options that cannot work, before any frame is matched."""
     if opts.split_by not in ("drive", "frame", "dc"):
@@ -283,32 +301,78 @@ def check_split_options(opts: MatchOptions, lines: list[MappingLine]) -> None:
         if opts.split_by != "drive":
             raise DepthsegError(f"--val-drives names the validation drives itself; it does not combine with "
                                 f"--split-by {opts.split_by}")
-        known = {ln.ref.drive for ln in lines if ln.ref is not None}
-        unknown = [d for d in opts.val_drives if d not in known]
-        if unknown:
-            raise DepthsegError(f"--val-drives {', '.join(unknown)}: no line of {opts.mapping} names "
-                                f"{'this drive' if len(unknown) == 1 else 'these drives'}")
+        _check_named_drives("--val-drives", opts.val_drives, opts, lines)
+    if opts.test_drives:
+        _check_named_drives("--test-drives", opts.test_drives, opts, lines)
+        if has_test(opts.ratio):
+            raise DepthsegError(f"--test-drives names the test drives itself; give --ratio TRAIN:VAL, not "
+                                f"{':'.join(map(str, opts.ratio))}")
+        both = sorted(set(opts.test_drives) & set(opts.val_drives))
+        if both:
+            raise DepthsegError(f"--test-drives {', '.join(both)}: also named by --val-drives (a drive is in one "
+                                f"split)")
     if opts.split_by == "dc":
         dc_val_drives(opts.depth_annotated)
     if opts.folds == 1 or opts.folds < 0:
         raise DepthsegError(f"--folds {opts.folds}: needs at least 2 folds (0 = none)")
 
 
-def _assign_splits(records: list[FrameRecord], opts: MatchOptions) -> tuple[list[str], list[str]]:
+def _test_drives(groups: dict[str, list[str]], opts: MatchOptions) -> list[str]:
+    """The test drives: named by ``--test-drives``, else drawn first from whole drives for a three-part ratio
+    (never a ``--val-drives`` drive nor, with ``--split-by dc``, a Depth Completion validation drive)."""
+    if opts.test_drives:
+        return list(opts.test_drives)
+    if not has_test(opts.ratio):
+        return []
+    if opts.val_drives:
+        exclude, keep = list(opts.val_drives), 1
+    elif opts.split_by == "dc":
+        exclude = [d for d in dc_val_drives(opts.depth_annotated) if groups.get(d)]
+        keep = 1 if exclude or opts.ratio[1] == 0 else 2
+    else:
+        exclude, keep = [], 2 if opts.ratio[1] > 0 else 1
+    return pick_test_drives(groups, opts.ratio, opts.seed, exclude, keep)
+
+
+def _check_three_splits(opts: MatchOptions, train: list[str], val: list[str], test: list[str]) -> None:
+    """With a test split, every split the options ask for must hold a frame (a clear error, not a silent gap)."""
+    if opts.test_drives and not test:
+        raise DepthsegError(f"--test-drives {', '.join(opts.test_drives)}: no matched frame comes from "
+                            f"{'this drive' if len(opts.test_drives) == 1 else 'these drives'}")
+    if not (test or has_test(opts.ratio)):
+        return
+    asked = {"train": train, "val": val, "test": test}
+    if not (opts.val_drives or opts.ratio[1] > 0):
+        del asked["val"]  # --ratio TRAIN:0:TEST asks for no val frames
+    empty = [name for name, ids in asked.items() if not ids]
+    if empty:
+        unit = "frames" if opts.split_by == "frame" else "drives with matched frames"
+        which = f"the {' and '.join(empty)} split{'s' * (len(empty) > 1)}"
+        raise DepthsegError(f"--ratio {':'.join(map(str, opts.ratio))}: {which} would be empty (train {len(train)}, "
+                            f"val {len(val)}, test {len(test)} frames); {len(asked)} splits need more {unit}")
+
+
+def _assign_splits(records: list[FrameRecord], opts: MatchOptions) -> tuple[list[str], list[str], list[str]]:
     matched = [r for r in records if r.outcome == MATCHED]
     groups = _drive_groups(records)
     if opts.split_by == "frame":
-        train, val = split_by_frame([r.id for r in matched], opts.ratio, opts.seed)
-    elif opts.val_drives:
-        train, val = split_with_val_drives(groups, opts.val_drives)
-    elif opts.split_by == "dc":
-        train, val = split_preferring(groups, dc_val_drives(opts.depth_annotated), opts.ratio, opts.seed)
+        train, val, test = split_frames_with_test([r.id for r in matched], opts.ratio, opts.seed)
     else:
-        train, val = split_by_drive(groups, opts.ratio, opts.seed)
-    which = {i: "train" for i in train} | {i: "val" for i in val}
+        test_drives = set(_test_drives(groups, opts))
+        test = sorted(f for d in test_drives for f in groups.get(d, ()))
+        rest = {d: ids for d, ids in groups.items() if d not in test_drives}
+        total = len(matched)
+        if opts.val_drives:
+            train, val = split_with_val_drives(rest, opts.val_drives)
+        elif opts.split_by == "dc":
+            train, val = split_preferring(rest, dc_val_drives(opts.depth_annotated), opts.ratio, opts.seed, total)
+        else:
+            train, val = split_by_drive(rest, opts.ratio, opts.seed, total)
+    _check_three_splits(opts, train, val, test)
+    which = {i: "train" for i in train} | {i: "val" for i in val} | {i: "test" for i in test}
     for r in matched:
         r.split = which[r.id]
-    return train, val
+    return train, val, test
 
 
 def _write_ids(path: Path, ids: Iterable[str]) -> None:
@@ -316,19 +380,26 @@ def _write_ids(path: Path, ids: Iterable[str]) -> None:
 
 
 def write_splits(layout: DatasetLayout, records: list[FrameRecord], train: list[str], val: list[str],
-                 opts: MatchOptions) -> dict[str, Any]:
-    """``splits/{train,val}.txt``, ``splits/val_drives.txt`` (every drive with a validation frame) and, with
-    ``--folds K``, ``splits/fold_<k>/{train,val,val_drives}.txt``; returns the manifest's split entry."""
+                 opts: MatchOptions, test: Sequence[str] = ()) -> dict[str, Any]:
+    """``splits/{train,val}.txt``, ``splits/val_drives.txt`` (every held-out drive: those with a val or a test
+    frame), with a test split ``splits/test.txt`` and ``splits/test_drives.txt``, and, with ``--folds K``,
+    ``splits/fold_<k>/{train,val,val_drives}.txt`` (folds over the train and val drives only); returns the
+    manifest's split entry."""
     _write_ids(layout.split_file("train"), train)
     _write_ids(layout.split_file("val"), val)
     drive_of = {r.id: r.raw["drive"] for r in records if r.outcome == MATCHED}
-    val_drives = sorted({drive_of[i] for i in val})
-    _write_ids(layout.val_drives_file, val_drives)
-    entry: dict[str, Any] = {"val_drives": val_drives}
+    test_drives = sorted({drive_of[i] for i in test})
+    held_out = sorted({drive_of[i] for i in val} | set(test_drives))
+    _write_ids(layout.val_drives_file, held_out)
+    entry: dict[str, Any] = {"val_drives": held_out}
+    if test:
+        _write_ids(layout.split_file("test"), test)
+        _write_ids(layout.test_drives_file, test_drives)
+        entry["test_drives"] = test_drives
     if opts.split_by == "dc":
         entry["dc_val_drives"] = dc_val_drives(opts.depth_annotated)
     if opts.folds:
-        groups = _drive_groups(records)
+        groups = {d: ids for d, ids in _drive_groups(records).items() if d not in test_drives}
         folds = drive_folds(groups, opts.folds, opts.seed)
         entry["folds"] = []
         for k, drives in enumerate(folds):
@@ -370,10 +441,10 @@ def match_raw(opts: MatchOptions, argv: Iterable[str] | None = None) -> dict[str
         if not any(r.outcome == MATCHED for r in records):
             raise DepthsegError(f"{opts.mapping}: no frame could be matched to {opts.raw}"
                                 + _first_reason(records))
-        train, val = _assign_splits(records, opts)
+        train, val, test = _assign_splits(records, opts)
         layout = DatasetLayout(staging)
-        split_entry = write_splits(layout, records, train, val, opts)
-        manifest = _manifest(records, opts, train, val, argv)
+        split_entry = write_splits(layout, records, train, val, opts, test)
+        manifest = _manifest(records, opts, train, val, test, argv)
         manifest["splits"] = split_entry
         atomic_write_json(layout.manifest, manifest)
         manifest["replaced"] = staged.publish()
@@ -391,18 +462,21 @@ def _first_reason(records: list[FrameRecord]) -> str:
     return ""
 
 
-def _manifest(records, opts, train, val, argv) -> dict[str, Any]:
+def _manifest(records, opts, train, val, test, argv) -> dict[str, Any]:
     counts = {k: 0 for k in OUTCOME_TITLES}
     for r in records:
         counts[r.outcome] += 1
     options = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()}
-    options["ratio"] = f"{opts.ratio[0]}:{opts.ratio[1]}"
+    options["ratio"] = ":".join(str(p) for p in opts.ratio)
+    summary = {"mapping_lines": len(records), **counts, "train": len(train), "val": len(val)}
+    if test:
+        summary["test"] = len(test)
     return {
         "version": MANIFEST_VERSION,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "command": list(argv) if argv is not None else None,
         "options": options,
-        "summary": {"mapping_lines": len(records), **counts, "train": len(train), "val": len(val)},
+        "summary": summary,
         "frames": [asdict(r) for r in records],
     }
 
@@ -417,16 +491,29 @@ def format_summary(manifest: dict[str, Any], max_problems: int = 20) -> str:
     ratio = f"{s['train'] / s['val']:.2f}:1" if s["val"] else "no val frames"
     how = f"--val-drives ({len(opts['val_drives'])} named)" if opts.get("val_drives") else \
         f"{opts['split_by']} (seed {opts['seed']}, asked {opts['ratio']})"
-    lines.append(f"  split by {how}: train {s['train']}, val {s['val']} ({ratio})")
+    if opts.get("test_drives"):
+        how += f", --test-drives ({len(opts['test_drives'])} named)"
+    counts = f"train {s['train']}, val {s['val']}"
+    if "test" in s:
+        counts += f", test {s['test']}"
+        ratio = f"{s['train'] / s['val']:.2f}:1:{s['test'] / s['val']:.2f}" if s["val"] else "no val frames"
+    lines.append(f"  split by {how}: {counts} ({ratio})")
     splits = manifest.get("splits", {})
-    if splits.get("val_drives"):
+    if splits.get("test_drives"):
+        lines.append(f"  held-out drives (val and test, {len(splits['val_drives'])}, in splits/val_drives.txt; keep "
+                     f"them out of any depth network's training data): {', '.join(splits['val_drives'])}")
+        lines.append(f"  test drives ({len(splits['test_drives'])}, in splits/test_drives.txt): "
+                     f"{', '.join(splits['test_drives'])}")
+    elif splits.get("val_drives"):
         lines.append(f"  val drives ({len(splits['val_drives'])}, in splits/val_drives.txt; keep them out of any "
                      f"depth network's training data): {', '.join(splits['val_drives'])}")
     for k, fold in enumerate(splits.get("folds", [])):
         lines.append(f"  fold_{k}: train {fold['train']}, val {fold['val']} ({len(fold['val_drives'])} drives)")
+    if splits.get("folds") and splits.get("test_drives"):
+        lines.append("  the folds split the train and val drives only; the test drives are in none")
     if not s["val"]:
         drives = {f["raw"]["drive"] for f in manifest["frames"] if f["outcome"] == MATCHED}
-        if opts["ratio"].endswith(":0"):
+        if opts["ratio"].split(":")[1] == "0":
             why = f" (--ratio {opts['ratio']} asks for none)"
         elif opts["split_by"] == "drive" and len(drives) == 1:
             why = " (all matched frames come from one drive; try --split-by frame)"
