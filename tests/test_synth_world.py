@@ -207,3 +207,67 @@ def test_class_shares_are_those_of_the_published_semantics_frames(tiny_world, ca
                                   "traffic sign", "vegetation", "terrain", "sky", "person", "rider", "car", "truck",
                                   "bus", "motorcycle", "bicycle"}
     assert sum(v >= 0.01 for v in shares["upper"].values()) >= 6
+
+
+def _maps(world: Path, kind: str, drive: str, k: int) -> np.ndarray | None:
+    """Frame ``k``'s ``groundtruth`` or ``velodyne_raw`` map of camera 2 (in the drive's depth split), or None."""
+    for split in ("train", "val"):
+        root = "data_depth_annotated" if kind == "groundtruth" else "data_depth_velodyne"
+        path = world / root / split / drive / "proj_depth" / kind / "image_02" / f"{k:010d}.png"
+        if path.is_file():
+            return read_depth_png(path)
+    return None
+
+
+@pytest.fixture(scope="module")
+def every_world(tmp_path_factory) -> Path:
+    """The tiny world with ``--lidar-gt every``."""
+    out = tmp_path_factory.mktemp("every") / "world"
+    assert cli.main(["synth", "--out", str(out), *TINY_ARGS, "--lidar-gt", "every"]) == 0
+    return out
+
+
+def test_lidar_gt_every_gives_every_frame_kitti_like_groundtruth(every_world, tiny_world):  # noqa: F811
+    n = 12
+    assert json.loads((every_world / "synth.json").read_text())["lidar_gt"] == "every"
+    assert json.loads((tiny_world / "synth.json").read_text())["lidar_gt"] == "kitti"
+    for drive in DRIVES:
+        for k in range(n):
+            gt, sparse = _maps(every_world, "groundtruth", drive, k), _maps(every_world, "velodyne_raw", drive, k)
+            assert gt is not None and sparse is not None, (drive, k)
+            kitti_gt = _maps(tiny_world, "groundtruth", drive, k)
+            if 5 <= k <= n - 6:  # KITTI's frames: the same 11 scans, the same maps
+                np.testing.assert_array_equal(gt, kitti_gt)
+                np.testing.assert_array_equal(sparse, _maps(tiny_world, "velodyne_raw", drive, k))
+            else:
+                assert kitti_gt is None
+            dense = read_depth_png(every_world / "dense_depth" / drive / "image_02" / f"{k:010d}.png")
+            assert (gt > 0).sum() > 0.5 * (sparse > 0).sum()
+            assert not ((gt > 0) & (dense == 0)).any()  # nothing in the sky
+            # nothing invented above the lidar's reach: measured up to 3.7 % of the upper scene (more for the
+            # later frames of a drive), where dense depth covers 61 to 80 %
+            upper = upper_scene_mask(sparse)
+            assert (gt[upper] > 0).mean() < 0.05 and (dense[upper] > 0).mean() > 0.5, (drive, k)
+        # the ends of a drive accumulate fewer scans: sparser ground truth than the middle
+        counts = [int((_maps(every_world, "groundtruth", drive, k) > 0).sum()) for k in range(n)]
+        assert counts[0] < counts[5] and counts[-1] < counts[6]
+
+
+def test_lidar_gt_every_on_a_short_drive_reaches_match_raw(tmp_path, capsys):
+    world, out = tmp_path / "w", tmp_path / "rgbd"
+    args = ["synth", "--out", str(world), "--drives", "4", "--frames-per-drive", "6", "--size", "208x64",
+            "--semantics-every", "1"]
+    from depthseg.synth.world import SynthOptions, synthesize
+
+    with pytest.raises(DepthsegError, match="--lidar-gt 'sky': expected kitti or every"):
+        synthesize(SynthOptions(out=world, lidar_gt="sky"))
+    assert cli.main([*args, "--lidar-gt", "every"]) == 0
+    assert "note: no KITTI Depth Completion folders" not in capsys.readouterr().out
+    argv = ["match-raw", "--semantics", str(world / "data_semantics"), "--raw", str(world / "raw"),
+            "--mapping", str(world / "devkit" / "mapping" / "train_mapping.txt"), "--out", str(out),
+            "--depth-annotated", str(world / "data_depth_annotated"), "--strict"]
+    assert cli.main(argv) == 0
+    frames = [f for f in json.loads((out / "manifest.json").read_text())["frames"] if f["outcome"] == "matched"]
+    assert len(frames) == 4 * 5  # every frame with a next one
+    assert all(f["checks"]["groundtruth"] for f in frames)
+    assert sorted(p.stem for p in (out / "groundtruth").iterdir()) == sorted(f["id"] for f in frames)

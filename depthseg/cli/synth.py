@@ -41,6 +41,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--semantics-every", type=int, default=4, metavar="N",
                    help="about one frame in N becomes a KITTI Semantics frame (default 4; 1 = every frame but "
                         "each drive's last, whose next frame the devkit's _11 image needs)")
+    p.add_argument("--lidar-gt", choices=("kitti", "every"), default="kitti",
+                   help="frames with a projected scan and accumulated ground truth (data_depth_velodyne, "
+                        "data_depth_annotated): kitti = 5..n-6 of a drive, as KITTI Depth Completion (default); "
+                        "every = all frames, from the scans within 5 frames, clipped at the drive's ends")
     p.add_argument("--date", default="2011_09_26", help="recording date folder name (default 2011_09_26)")
     p.add_argument("--workers", type=int, default=1,
                    help="processes rendering drives in parallel (default 1; the world is the same for any number)")
@@ -50,7 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     opts = SynthOptions(out=args.out, drives=args.drives, frames_per_drive=args.frames_per_drive, seed=args.seed,
                         size=parse_size(args.size), date=args.date, semantics_every=args.semantics_every,
-                        overwrite=args.overwrite, workers=args.workers)
+                        overwrite=args.overwrite, workers=args.workers, lidar_gt=args.lidar_gt)
     summary = synthesize(opts)
     print(summary_text(summary, args.out))
     return 0

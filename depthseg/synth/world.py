@@ -2,7 +2,8 @@
 
 Each drive is its own street (:func:`depthseg.synth.scene.make_scene`) driven at 10 Hz. Every frame writes
 the stereo pair and the Velodyne scan; frames 5 .. n-6 of a drive (as in KITTI Depth Completion) also get
-the projected scan and the accumulated ground truth; about one frame in ``semantics_every`` becomes a KITTI
+the projected scan and the accumulated ground truth (``lidar_gt="every"``: every frame does, from the scans of the
+window clipped at the drive's ends); about one frame in ``semantics_every`` becomes a KITTI
 Semantics frame. About 29 % of the mapping lines are empty, as in the real devkit: their semantics frames come
 from a drive that is not published in ``raw/``. The summary counts each class's pixels in the semantics frames
 of the published drives, over the whole image and the upper scene.
@@ -47,6 +48,7 @@ FRAME_PERIOD = 0.1  # seconds (10 Hz)
 ACCUMULATE = 5  # neighbouring scans each side for the ground truth (11 in all, as KITTI)
 EMPTY_FRACTION = 58 / 200  # share of empty lines in the real train_mapping.txt
 LABEL_NAMES = {lab.id: lab.name for lab in LABELS}
+LIDAR_GT = ("kitti", "every")  # which frames get data_depth_velodyne and data_depth_annotated maps
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,9 @@ class SynthOptions:
         overwrite: replace a non-empty ``out`` (only once the new world is complete).
         lidar: the scanner.
         workers: processes rendering drives in parallel (the world is the same for any number).
+        lidar_gt: which frames get the projected scan and the accumulated ground truth: ``"kitti"`` frames
+            5 .. n-6 of a drive, as KITTI Depth Completion (each from 11 scans); ``"every"`` every frame, from
+            the scans of frames ``max(0, k-5) .. min(n-1, k+5)`` (sparser at a drive's ends).
     """
 
     out: Path
@@ -77,6 +82,17 @@ class SynthOptions:
     overwrite: bool = False
     lidar: LidarSpec = field(default_factory=LidarSpec)
     workers: int = 1
+    lidar_gt: str = "kitti"
+
+
+def lidar_gt_frames(n: int, lidar_gt: str) -> range:
+    """Frame numbers of an ``n``-frame drive that get the projected scan and the ground truth."""
+    return range(n) if lidar_gt == "every" else range(ACCUMULATE, n - ACCUMULATE)
+
+
+def accumulation_window(k: int, n: int) -> range:
+    """Frames whose scans make frame ``k``'s ground truth: ``k-5 .. k+5``, clipped to the drive's ``n`` frames."""
+    return range(max(0, k - ACCUMULATE), min(n - 1, k + ACCUMULATE) + 1)
 
 
 def drive_rng(seed: int, drive: int, *stream: int) -> np.random.Generator:
@@ -168,6 +184,7 @@ def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
     classes: set[int] = set()
     lidar_pixels = []
     pixels = {cam: [homogeneous_pixels(s, calib, cam) for s in scans] for cam in (2, 3)}
+    gt_frames = lidar_gt_frames(n, opts.lidar_gt)
     for k in range(n):
         frames = {cam: r.render(scene, k * FRAME_PERIOD) for cam, r in world.cameras.items()}
         left_path = layout.raw_image(drive, 2, k)
@@ -176,9 +193,9 @@ def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
         write_velodyne_bin(layout.raw_scan(drive, k), scans[k])
         write_depth_png(layout.dense_depth(drive, k), frames[2].depth)
         classes.update(np.unique(frames[2].label).tolist())
-        if ACCUMULATE <= k < n - ACCUMULATE:
+        if k in gt_frames:
             here = scene.velo_position(times[k], rig.velo_height)
-            near = range(k - ACCUMULATE, k + ACCUMULATE + 1)
+            near = accumulation_window(k, n)
             offsets = [scene.velo_position(times[j], rig.velo_height) - here for j in near]
             for cam in (2, 3):
                 sparse = sparse_depth(scans[k], calib, cam)
@@ -279,6 +296,8 @@ def synthesize(opts: SynthOptions) -> dict[str, Any]:
         raise DepthsegError(f"--semantics-every must be at least 1, got {opts.semantics_every}")
     if opts.workers < 1:
         raise DepthsegError(f"--workers must be at least 1, got {opts.workers}")
+    if opts.lidar_gt not in LIDAR_GT:
+        raise DepthsegError(f"--lidar-gt {opts.lidar_gt!r}: expected {' or '.join(LIDAR_GT)}")
     try:
         world = World(opts)
     except ValueError as e:
@@ -312,7 +331,7 @@ def synthesize(opts: SynthOptions) -> dict[str, Any]:
                       "azimuth_step_deg": float(np.diff(opts.lidar.azimuths_deg[:2])[0]),
                       "azimuth_half_deg": opts.lidar.azimuth_half_deg, "max_range_m": opts.lidar.max_range,
                       "range_noise_m": opts.lidar.range_noise},
-            "semantics_every": opts.semantics_every,
+            "semantics_every": opts.semantics_every, "lidar_gt": opts.lidar_gt,
             "mapping_lines": len(lines), "empty_mapping_lines": sum(ref is None for ref in lines),
             "class_shares": shares.summary(),
             "drives": drives,
@@ -342,10 +361,10 @@ def summary_text(summary: dict[str, Any], out: Path) -> str:
     for d in summary["drives"]:
         lines.append(f"  {d['drive']}: {len(d['label_ids'])} classes, depth split {d['depth_split']}, "
                      f"median lidar pixels {d['median_lidar_pixels'] or 'n/a (no depth-completion frames)'}")
-    if summary["frames_per_drive"] < 2 * ACCUMULATE + 1:
+    if summary["frames_per_drive"] < 2 * ACCUMULATE + 1 and summary.get("lidar_gt", "kitti") == "kitti":
         lines.append(f"  note: no KITTI Depth Completion folders (data_depth_velodyne, data_depth_annotated): they "
                      f"hold frames {ACCUMULATE}..n-{ACCUMULATE + 1} of a drive, which needs --frames-per-drive >= "
-                     f"{2 * ACCUMULATE + 1}")
+                     f"{2 * ACCUMULATE + 1} (or --lidar-gt every)")
     return "\n".join(lines)
 
 
