@@ -9,7 +9,7 @@ import torch
 from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError
 from depthseg.segmentation.evaluate import EvalFrame, evaluate_predictions, format_table
-from depthseg.segmentation.metrics import SegMetrics, scores_from_confusion
+from depthseg.segmentation.metrics import SegMetrics, fixed_list_scores, gt_classes, scores_from_confusion
 
 NAMES = ("a", "b", "c", "d")
 # class d (3) is in neither ground truth nor (a scored) prediction; the 255 pixel is predicted as d but ignored
@@ -109,3 +109,95 @@ def test_bad_inputs_are_errors():
     with pytest.raises(DepthsegError, match="with an upper-scene mask"):
         evaluate_predictions([EvalFrame("x", PRED, LABEL, UPPER), EvalFrame("y", PRED, LABEL)], num_classes=4,
                              class_names=NAMES)
+
+
+def _scene(rng: np.random.Generator, h: int = 12, w: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Label (sky 10 on top, building 2, road 0 below, a car 13), a prediction with 10 % errors among those
+    classes, an upper mask (the top 5/12)."""
+    label = np.zeros((h, w), np.uint8)
+    label[: h // 4] = 10
+    label[h // 4: h // 2] = 2
+    label[2 * h // 3:, : w // 4] = 13
+    label[0, 0] = 255
+    pred = label.copy()
+    pred[0, 0] = 0
+    wrong = rng.random(label.shape) < 0.1
+    pred[wrong] = rng.choice([0, 2, 10, 13], int(wrong.sum()))
+    upper = np.zeros(label.shape, bool)
+    upper[: 5 * h // 12] = True
+    return pred, label, upper
+
+
+def test_a_stray_pixel_of_an_absent_class_keeps_the_fixed_list_miou():
+    """The acceptance check: two predictions equal but for one road pixel set to `train` (16), absent from the
+    ground truth: the fixed-list mIoU keeps its value (the road loses one pixel of 30 000), the benchmark mIoU
+    gets a 0 for train, and `stray` names the class."""
+    pred, label, upper = _scene(np.random.default_rng(0), 240, 320)
+    stray = pred.copy()
+    stray[200, 200] = 16
+    assert label[200, 200] == 0 and not upper[200, 200]
+    clean = evaluate_predictions([EvalFrame("f", pred, label, upper)])
+    dirty = evaluate_predictions([EvalFrame("f", stray, label, upper)])
+    assert clean["classes"] == dirty["classes"] == [0, 2, 10, 13]
+    assert clean["class_list_names"] == ["road", "building", "sky", "car"]
+    assert clean["stray"] == [] and dirty["stray"] == ["train"]
+    assert "train" in dirty["excluded_fixed"] and len(dirty["excluded_fixed"]) == 15
+    assert dirty["miou_fixed"] == pytest.approx(clean["miou_fixed"], abs=1e-5)
+    assert dirty["miou"] == pytest.approx(4 * clean["miou"] / 5, abs=1e-5) and dirty["miou"] < clean["miou"]
+    # a region's list is its own: the noise's sky pixels in the lower scene are stray there too
+    assert dirty["regions"]["lower"]["stray"] == ["sky", "train"] == sorted({*clean["regions"]["lower"]["stray"],
+                                                                            "train"})
+    assert "train" not in dirty["regions"]["upper"]["stray"]
+    table = format_table(dirty)
+    assert "mIoU (fixed list)" in table and "stray" in table and "train" in table.splitlines()[-1]
+
+
+def test_a_stray_pixel_outside_the_list_leaves_the_fixed_list_miou_exactly():
+    """A pixel already predicted as an absent class (bus) set to another absent class (train): nothing of the listed
+    classes changes, so their mean is the same to the last bit; the benchmark mean gains a 0."""
+    pred, label, upper = _scene(np.random.default_rng(2))
+    pred[10, 10] = pred[10, 11] = 15                  # two stray bus pixels
+    stray = pred.copy()
+    stray[10, 10] = 16                                # one of them now a train
+    a = evaluate_predictions([EvalFrame("f", pred, label, upper)])
+    b = evaluate_predictions([EvalFrame("f", stray, label, upper)])
+    assert b["miou_fixed"] == a["miou_fixed"] and b["miou"] < a["miou"]
+    assert a["stray"] == ["bus"] and b["stray"] == ["bus", "train"]
+
+
+def test_fixed_list_scores_on_another_list():
+    cm = np.array([[8, 2, 0], [1, 3, 0], [0, 1, 0]])   # class c: 0 ground truth, 1 prediction? no: row 2 is gt c
+    r = fixed_list_scores(cm, [0, 1], ("a", "b", "c"))
+    assert r["miou_fixed"] == pytest.approx((8 / 11 + 3 / 7) / 2)
+    assert r["excluded_fixed"] == ["c"] and r["stray"] == []
+    assert gt_classes(cm) == [0, 1, 2]
+    # a listed class with no union here is left out; predictions of unlisted classes are stray
+    r = fixed_list_scores(np.array([[5, 1, 0], [0, 0, 0], [0, 0, 0]]), [0, 2], ("a", "b", "c"))
+    assert r["miou_fixed"] == pytest.approx(5 / 6) and r["stray"] == ["b"]
+    with pytest.raises(ValueError, match="outside"):
+        fixed_list_scores(cm, [3], ("a", "b", "c"))
+
+
+def test_per_drive_confusions_sum_to_the_total_and_regions_keep_their_own_lists():
+    rng = np.random.default_rng(1)
+    frames = []
+    for i, group in enumerate(["d1", "d0", "d1", None]):
+        pred, label, upper = _scene(rng)
+        frames.append(EvalFrame(f"f{i}", pred, label, upper, group))
+    r = evaluate_predictions(frames)
+    assert list(r["per_drive"]) == ["d0", "d1", "f3"]  # sorted; an ungrouped frame is its own group
+    for key, total in (("all", r["confusion"]), ("upper", r["regions"]["upper"]["confusion"]),
+                       ("lower", r["regions"]["lower"]["confusion"])):
+        summed = np.sum([np.asarray(g[key]) for g in r["per_drive"].values()], axis=0)
+        assert summed.tolist() == total
+    one = evaluate_predictions([frames[1]])
+    assert r["per_drive"]["d0"]["all"] == one["confusion"]
+    # sky and building are in the upper scene only (rows 0..4), the car and the road in the lower one
+    assert r["regions"]["upper"]["classes"] == [2, 10] and r["regions"]["lower"]["classes"] == [0, 2, 13]
+    assert r["classes"] == [0, 2, 10, 13]
+    up = r["regions"]["upper"]
+    assert up["miou_fixed"] == pytest.approx(np.mean([up["iou"]["building"], up["iou"]["sky"]]))
+    assert set(up["stray"]) <= {"road", "car"} and up["stray"]  # the noise predicts road / car up there
+    # without masks: per_drive holds the whole image only
+    plain = evaluate_predictions([EvalFrame("a", frames[0].pred, frames[0].label, None, "d0")])
+    assert list(plain["per_drive"]["d0"]) == ["all"] and plain["regions"] is None

@@ -2,13 +2,16 @@
 lower scene (above / below each column's top lidar return). Prints the table (percent) and writes --out:
 
   metrics.json       fractions 0..1: miou, pixel_accuracy, iou {class: value | null}, excluded classes,
-                     regions {upper, lower} (same keys + miou_populated), confusion (19 x 19), frames, and the
-                     dataset, split, depth source and checkpoint (what `depthseg compare` reads)
+                     classes (the fixed list: train ids with ground-truth pixels), miou_fixed, stray classes,
+                     regions {upper, lower} (same keys + miou_populated), confusion (19 x 19), per_drive
+                     confusions, frames, and the dataset, split, depth source and checkpoint (what `depthseg
+                     compare` reads)
   table.txt          the printed table
   pred/<id>.png      with --save-predictions: train ids (uint8)
   pred_color/<id>.png  with --save-predictions: Cityscapes palette
 
-Classes in neither the ground truth nor the prediction have no IoU and are left out of the mean (listed).
+Classes in neither the ground truth nor the prediction have no IoU and are left out of the mean (listed); mIoU
+(fixed list) averages over the classes of the ground truth only, so a stray prediction of an absent class adds no 0.
 --predictions scores saved train-id PNGs (e.g. another evaluation's pred/) instead of running a checkpoint.
 An existing --out is replaced only with --overwrite; the folder appears complete or not at all.
 

@@ -10,11 +10,20 @@ tested with hand-made maps; :func:`dataset_frames_for` reads labels and lidar fr
      "checkpoint": str | null, "data": str (absolute), "split": str, "depth": source folder | null,
      "encoding": str | null, "num_classes": 19, "ignore_index": 255, "class_names": [19 names],
      "miou": float, "pixel_accuracy": float, "iou": {name: float | null}, "excluded": [names], "pixels": int,
+     "classes": [train ids with ground-truth pixels], "class_list_names": [their names],
+     "miou_fixed": float (mean IoU over "classes"), "excluded_fixed": [names outside "classes"],
+     "stray": [names outside "classes" that the model predicted],
      "confusion": [[int] * 19] * 19 (rows ground truth, columns prediction),
      "regions": {"upper": {same keys + "miou_populated", "populated"}, "lower": {...}} | null (no lidar),
+     "per_drive": {drive: {"all": [[int]], "upper": [[int]], "lower": [[int]]}} (the frames' raw drives, or
+                  their ids where the dataset records none; "upper"/"lower" only with regions; summed: "confusion"),
      "frames": [ids], "drives": [raw drives of the frames] | null, "predictions": "pred" | null,
      "model": {"step", "arch", "modality", "backbone", "depth_source" (trained on), "encoding", "resize", "data",
                "train_split", "trained_drives"} | null (saved predictions)}
+
+``miou`` is the benchmark convention (a class predicted but absent from the ground truth scores 0), ``miou_fixed``
+the mean over the classes of the ground truth, the same for every model scored on these frames (a region's lists are
+its own); ``per_drive`` lets the report resample drives (:mod:`depthseg.report.bootstrap`).
 
 With ``save_predictions``: ``DIR/pred/<id>.png`` (train ids, uint8, the size of the label) and
 ``DIR/pred_color/<id>.png`` (Cityscapes palette).
@@ -22,7 +31,7 @@ With ``save_predictions``: ``DIR/pred/<id>.png`` (train ids, uint8, the size of 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,12 +62,14 @@ class EvalFrame:
         pred: ``[H, W]`` predicted train ids (0..C-1).
         label: ``[H, W]`` ground-truth train ids, 255 = ignore.
         upper: ``[H, W] bool`` upper-scene mask (above the lidar's top line), None without lidar.
+        group: the unit the report resamples, the frame's raw drive; None: the frame is its own group.
     """
 
     frame_id: str
     pred: np.ndarray
     label: np.ndarray
     upper: np.ndarray | None = None
+    group: str | None = None
 
 
 def evaluate_predictions(frames: Iterable[EvalFrame], num_classes: int = NUM_CLASSES,
@@ -72,9 +83,12 @@ def evaluate_predictions(frames: Iterable[EvalFrame], num_classes: int = NUM_CLA
         on_frame: called with each frame after it is scored (e.g. to save its prediction).
 
     Returns:
-        :meth:`SegMetrics.summary` plus ``"frames"`` (the ids in order).
+        :meth:`SegMetrics.summary` plus ``"frames"`` (the ids in order) and ``"per_drive"``: ``{group: {"all",
+        "upper", "lower": [[int]]}}`` (each frame's ``group``, or its id; the regions only when the frames have
+        masks), sorted by group, whose sum is ``"confusion"``.
     """
     metric = SegMetrics(num_classes=num_classes, ignore_index=IGNORE_INDEX, class_names=class_names)
+    per_group: dict[str, SegMetrics] = {}
     ids: list[str] = []
     for frame in frames:
         pred, label = np.asarray(frame.pred), np.asarray(frame.label)
@@ -82,9 +96,13 @@ def evaluate_predictions(frames: Iterable[EvalFrame], num_classes: int = NUM_CLA
             raise DepthsegError(f"frame {frame.frame_id}: prediction {pred.shape} and label {label.shape} differ "
                                 f"in size")
         upper = None if frame.upper is None else torch.from_numpy(np.asarray(frame.upper, dtype=bool))[None]
+        group = frame.frame_id if frame.group is None else str(frame.group)
+        if group not in per_group:
+            per_group[group] = SegMetrics(num_classes=num_classes, ignore_index=IGNORE_INDEX,
+                                          class_names=class_names)
         try:
-            metric.update(torch.from_numpy(pred.astype(np.int64))[None],
-                          torch.from_numpy(label.astype(np.int64))[None], upper)
+            per_group[group].update(torch.from_numpy(pred.astype(np.int64))[None],
+                                    torch.from_numpy(label.astype(np.int64))[None], upper)
         except ValueError as e:
             raise DepthsegError(f"frame {frame.frame_id}: {e}") from None
         ids.append(frame.frame_id)
@@ -94,28 +112,36 @@ def evaluate_predictions(frames: Iterable[EvalFrame], num_classes: int = NUM_CLA
         raise DepthsegError("no frame to evaluate")
     if len(set(ids)) != len(ids):
         raise DepthsegError("a frame id was scored twice")
+    for group_metric in per_group.values():  # the total is the sum of the groups' sum states
+        metric.merge_state(group_metric)
     try:
         result = metric.summary()
     except ValueError as e:  # frames with and frames without lidar
         raise DepthsegError(str(e)) from None
+    keys = ("all", *REGION_NAMES) if result["regions"] is not None else ("all",)
+    result["per_drive"] = {
+        group: {key: getattr(per_group[group], "confusion" if key == "all" else f"confusion_{key}").tolist()
+                for key in keys}
+        for group in sorted(per_group)}
     result["frames"] = ids
     return result
 
 
+def frame_drive(layout: DatasetLayout, frame_id: str) -> str | None:
+    """The raw drive a frame comes from (``calib/<id>.json`` ``source.drive``, as match-raw writes it); None when
+    the dataset does not record it."""
+    if not layout.calib(frame_id).is_file():
+        return None
+    source = layout.read_calib(frame_id).source
+    drive = source.drive if source is not None else None
+    return None if drive is None else str(drive)
+
+
 def frame_drives(layout: DatasetLayout, ids: Sequence[str]) -> list[str] | None:
-    """The raw drives the frames come from (``calib/<id>.json`` ``source.drive``, as match-raw writes it), sorted;
-    None when the dataset does not record them."""
-    drives = set()
-    for fid in ids:
-        path = layout.calib(fid)
-        if not path.is_file():
-            return None
-        source = layout.read_calib(fid).source
-        drive = source.drive if source is not None else None
-        if drive is None:
-            return None
-        drives.add(str(drive))
-    return sorted(drives)
+    """The raw drives the frames come from (:func:`frame_drive`), sorted; None when the dataset does not record
+    them for every frame."""
+    drives = [frame_drive(layout, fid) for fid in ids]
+    return None if any(d is None for d in drives) else sorted(set(drives))
 
 
 def evaluation_record(result: dict, *, data: str | Path | None, split: str | None, checkpoint: str | Path | None,
@@ -183,12 +209,14 @@ def upper_mask_of(layout: DatasetLayout, frame_id: str) -> np.ndarray | None:
 PredictFn = Callable[[DatasetLayout, str, tuple[int, int]], np.ndarray]
 
 
-def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: PredictFn) -> Iterator[EvalFrame]:
-    """Frames of a dataset with the predictor's prediction, its label and its upper-scene mask."""
+def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: PredictFn,
+                       groups: Mapping[str, str] | None = None) -> Iterator[EvalFrame]:
+    """Frames of a dataset with the predictor's prediction, its label, its upper-scene mask and its group
+    (``groups[id]``, e.g. its drive; without ``groups`` each frame is its own)."""
     for fid in ids:
         label = read_train_ids(layout.semantic(fid))
         pred = predictor(layout, fid, label.shape)
-        yield EvalFrame(fid, pred, label, upper_mask_of(layout, fid))
+        yield EvalFrame(fid, pred, label, upper_mask_of(layout, fid), None if groups is None else groups[fid])
 
 
 def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: PredictFn, out: str | Path, *,
@@ -213,12 +241,14 @@ def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: Pre
     stage = StagedDir(out, overwrite, marker=MARKER, tool="evaluate-seg")
     try:
         writer = PredictionWriter(stage.path) if save_predictions else None
-        frames = tqdm(dataset_frames_for(layout, ids, predictor), total=len(ids), desc="evaluate-seg", unit="frame",
-                      disable=not progress)
+        by_frame = {fid: frame_drive(layout, fid) for fid in ids}
+        groups = None if any(d is None for d in by_frame.values()) else by_frame  # else: a group a frame
+        frames = tqdm(dataset_frames_for(layout, ids, predictor, groups), total=len(ids), desc="evaluate-seg",
+                      unit="frame", disable=not progress)
         result = evaluate_predictions(frames, on_frame=writer)
         record = evaluation_record(result, data=layout.root, split=split, checkpoint=checkpoint, depth=depth,
-                                   encoding=encoding, predictions=save_predictions, drives=frame_drives(layout, ids),
-                                   model=model)
+                                   encoding=encoding, predictions=save_predictions,
+                                   drives=None if groups is None else sorted(set(groups.values())), model=model)
         atomic_write_text(stage.path / "table.txt", format_table(result) + "\n")
         atomic_write_json(stage.path / MARKER, record)
         stage.publish()
@@ -238,12 +268,13 @@ def format_table(result: dict) -> str:
     regions = result.get("regions")
     cols = ["all", *(REGION_NAMES if regions else ())]
     scores = {"all": result, **(regions or {})}
-    width = max(len(n) for n in [*names, "pixel accuracy", "mIoU (populated)"])
+    width = max(len(n) for n in [*names, "pixel accuracy", "mIoU (fixed list)"])
     lines = [f"{'IoU %':<{width}}  " + "  ".join(f"{c:>5}" for c in cols)]
     for name in names:
         lines.append(f"{name:<{width}}  " + "  ".join(_pct(scores[c]["iou"][name]) for c in cols))
     lines.append("-" * len(lines[0]))
     lines.append(f"{'mIoU':<{width}}  " + "  ".join(_pct(scores[c]["miou"]) for c in cols))
+    lines.append(f"{'mIoU (fixed list)':<{width}}  " + "  ".join(_pct(scores[c].get("miou_fixed")) for c in cols))
     if regions:
         lines.append(f"{'mIoU (populated)':<{width}}  " + "  ".join(
             ["    -", *(_pct(scores[c]["miou_populated"]) for c in REGION_NAMES)]))
@@ -251,5 +282,10 @@ def format_table(result: dict) -> str:
     if result.get("excluded"):
         lines.append(f"excluded from the mean (in neither ground truth nor prediction): "
                      f"{', '.join(result['excluded'])}")
+    lines.append("mIoU: classes in the ground truth or the prediction (predicted but absent from the ground truth "
+                 "scores 0); fixed list: the classes with ground-truth pixels (in each column's region)")
+    stray = [f"{c}: {', '.join(scores[c]['stray'])}" for c in cols if scores[c].get("stray")]
+    if stray:
+        lines.append(f"stray (predicted, absent from the ground truth; not in the fixed list): {'; '.join(stray)}")
     return "\n".join(lines)
 

@@ -10,7 +10,11 @@ Conventions (as the Cityscapes and KITTI benchmarks):
   are left out (whatever the prediction there).
 * ``IoU_c = TP / (TP + FP + FN)``; a class absent from both ground truth and prediction has no IoU (``None``):
   it is excluded from the mean and listed in ``excluded``. A class predicted but absent from the ground truth
-  scores 0 and counts.
+  scores 0 and counts (the benchmark ``miou``).
+* ``miou_fixed`` is the mean over a fixed class list (:func:`fixed_list_scores`), by default the classes with
+  ground-truth pixels (:func:`gt_classes`): it depends on the labels only, so every model scored on the same frames
+  is averaged over the same classes, and a stray prediction of a class absent from the ground truth (listed in
+  ``stray``) costs that model its false positives but adds no 0 to its mean.
 * ``pixel_accuracy = trace / sum`` over the labelled pixels.
 * Regions (``depthseg/depth/regions.py``): ``upper`` is above each column's top lidar return, ``lower`` the rest.
   ``miou_populated`` of a region is the mean IoU over the classes holding at least 1 % of the region's labelled
@@ -35,8 +39,55 @@ REGION_NAMES = ("upper", "lower")
 POPULATED_FRACTION = 0.01
 
 
+def _matrix(confusion: np.ndarray | torch.Tensor | Sequence, num_classes: int) -> np.ndarray:
+    cm = confusion.detach().cpu().numpy() if isinstance(confusion, torch.Tensor) else np.asarray(confusion)
+    cm = cm.astype(np.int64)
+    if cm.shape != (num_classes, num_classes):
+        raise ValueError(f"confusion matrix of shape {cm.shape} for {num_classes} classes")
+    return cm
+
+
+def gt_classes(confusion: np.ndarray | torch.Tensor | Sequence) -> list[int]:
+    """The fixed class list of a confusion matrix: the classes (train ids) with ground-truth pixels, sorted."""
+    cm = _matrix(confusion, len(confusion))
+    return [int(c) for c in np.flatnonzero(cm.sum(axis=1) > 0)]
+
+
+def fixed_list_scores(confusion: np.ndarray | torch.Tensor | Sequence, classes: Sequence[int],
+                      class_names: Sequence[str] = TRAIN_CLASS_NAMES) -> dict:
+    """Mean IoU over a fixed class list.
+
+    Args:
+        confusion: ``[C, C]`` pixel counts, rows ground truth, columns prediction.
+        classes: the list, class indices (train ids); e.g. :func:`gt_classes` of the whole split's matrix, so that
+            another model (or a region, a resample) is scored on the same classes.
+        class_names: ``C`` names.
+
+    Returns:
+        ``{"classes": [int] (sorted), "class_list_names": [names], "miou_fixed": float | None, "excluded_fixed":
+        [names of the classes outside the list], "stray": [names outside the list that the model predicted]}``.
+        A class of the list with neither ground-truth nor predicted pixels here has no IoU and is left out of
+        ``miou_fixed`` (it cannot happen on the matrix the list was taken from); ``None`` when none is left.
+    """
+    cm = _matrix(confusion, len(class_names))
+    listed = sorted({int(c) for c in classes})
+    if any(c < 0 or c >= len(class_names) for c in listed):
+        raise ValueError(f"class list {listed} outside 0..{len(class_names) - 1}")
+    tp, gt, pred = np.diag(cm), cm.sum(axis=1), cm.sum(axis=0)
+    union = gt + pred - tp
+    ious = [tp[c] / union[c] for c in listed if union[c] > 0]
+    outside = [c for c in range(len(class_names)) if c not in set(listed)]
+    return {
+        "classes": listed,
+        "class_list_names": [class_names[c] for c in listed],
+        "miou_fixed": float(np.mean(ious)) if ious else None,
+        "excluded_fixed": [class_names[c] for c in outside],
+        "stray": [class_names[c] for c in outside if pred[c] > 0],
+    }
+
+
 def scores_from_confusion(confusion: np.ndarray | torch.Tensor, class_names: Sequence[str] = TRAIN_CLASS_NAMES,
-                          populated_fraction: float | None = None) -> dict:
+                          populated_fraction: float | None = None, classes: Sequence[int] | None = None) -> dict:
     """Scores of one confusion matrix.
 
     Args:
@@ -44,17 +95,16 @@ def scores_from_confusion(confusion: np.ndarray | torch.Tensor, class_names: Seq
         class_names: ``C`` names, the keys of ``iou``.
         populated_fraction: when given, also ``miou_populated`` over the classes with at least this share of the
             labelled pixels (and ``populated``, their names).
+        classes: the fixed class list of ``miou_fixed`` (default: :func:`gt_classes` of ``confusion``).
 
     Returns:
         ``{"miou", "pixel_accuracy", "iou": {name: value | None}, "excluded": [names], "pixels": int,
-        "confusion": [[int]]}`` (plus ``"miou_populated"``, ``"populated"``); ``miou`` and ``pixel_accuracy`` are
-        ``None`` when no pixel is labelled.
+        "confusion": [[int]]}`` plus :func:`fixed_list_scores`' keys (``classes``, ``class_list_names``,
+        ``miou_fixed``, ``excluded_fixed``, ``stray``) and, with ``populated_fraction``, ``"miou_populated"``,
+        ``"populated"``; ``miou`` and ``pixel_accuracy`` are ``None`` when no pixel is labelled.
     """
-    cm = confusion.detach().cpu().numpy() if isinstance(confusion, torch.Tensor) else np.asarray(confusion)
-    cm = cm.astype(np.int64)
     C = len(class_names)
-    if cm.shape != (C, C):
-        raise ValueError(f"confusion matrix of shape {cm.shape} for {C} classes")
+    cm = _matrix(confusion, C)
     tp = np.diag(cm)
     gt = cm.sum(axis=1)
     pred = cm.sum(axis=0)
@@ -69,6 +119,7 @@ def scores_from_confusion(confusion: np.ndarray | torch.Tensor, class_names: Seq
         "excluded": [name for name, v in iou.items() if v is None],
         "pixels": total,
     }
+    out.update(fixed_list_scores(cm, gt_classes(cm) if classes is None else classes, class_names))
     if populated_fraction is not None:
         populated = [name for c, name in enumerate(class_names) if total and gt[c] >= populated_fraction * total]
         out["miou_populated"] = float(np.mean([iou[n] for n in populated])) if populated else None
