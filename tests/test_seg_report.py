@@ -126,9 +126,12 @@ def test_compare_report_numbers_come_from_the_evaluations(dataset, tmp_path):
     for name, m in (("`adapnet_rgb`", m_rgb), ("`ssma_scadc`", m_rgbd)):
         cells = rows[name]
         assert cells[2] == f"{100 * m['miou']:.1f}"
-        assert cells[4] == f"{100 * m['pixel_accuracy']:.1f}"
-        assert cells[6] == f"{100 * m['regions']['upper']['miou']:.1f}"
-        assert cells[8] == f"{100 * m['regions']['lower']['miou']:.1f}"
+        assert cells[4] == f"{100 * m['miou_fixed']:.1f}"
+        assert cells[6] == f"{100 * m['pixel_accuracy']:.1f}"
+        assert cells[8] == f"{100 * m['regions']['upper']['miou']:.1f}"
+        assert cells[10] == f"{100 * m['regions']['upper']['miou_fixed']:.1f}"
+        assert cells[12] == f"{100 * m['regions']['lower']['miou']:.1f}"
+        assert cells[14] == f"{100 * m['regions']['lower']['miou_fixed']:.1f}"
     assert rows["`ssma_scadc`"][3] == f"{100 * (m_rgbd['miou'] - m_rgb['miou']):+.1f}"
     assert "## Where depth helps most" in md and "Scored drives (2)" in md
     for png in re.findall(r"\]\(([^)]+\.png)\)", md):
@@ -150,6 +153,11 @@ def test_compare_seed_groups_report_mean_and_std(dataset, tmp_path):
     assert s["n"] == 2 and s["mean"] == pytest.approx((a + b) / 2)
     assert s["std"] == pytest.approx(abs(a - b) / 2 ** 0.5)
     assert f"{100 * s['mean']:.1f} ± {100 * s['std']:.1f}" in (out / "report.md").read_text()
+    # rgb@0, rgb@1 against ssma@0 cannot be paired by seed: the default comparison is left out with a note ...
+    assert report["comparisons"] == [] and "cannot pair the runs of `ssma`" in report["warnings"][0]
+    # ... and an explicit --pair is refused
+    assert main(["compare", "--eval", f"rgb@0={rgb}", "--eval", f"rgb@1={rgbd}", "--eval", f"ssma@0={rgbd}",
+                 "--out", str(tmp_path / "r3"), "--examples", "0", "--pair", "ssma:rgb"]) == 2
     assert main(["compare", "--eval", f"x={rgb}", "--eval", f"x={rgbd}", "--out", str(tmp_path / "r2")]) == 2
 
 
@@ -170,3 +178,94 @@ def test_report_lists_training_drives_and_flags_overlap(tmp_path):
     md = render_markdown(report)
     assert "`rgb` trained on 2 drives: `d1`, `d2`." in md and "Scored drives (1): `d3`." in md
     assert "held-out" in md.split("## Notes")[1]
+
+
+def test_compare_paired_differences_and_fixed_class_list(dataset, tmp_path, capsys):
+    from depthseg.report.bootstrap import verdict
+
+    rgb = _evaluate(dataset, "rgb")
+    rgbd = _evaluate(dataset, "rgbd", "--depth", "scadc")
+    m_rgb = json.loads((rgb / "metrics.json").read_text())
+    m_rgbd = json.loads((rgbd / "metrics.json").read_text())
+    # metrics.json: the fixed list and the per-drive matrices (frames 0 and 2 are drive_0, frame 1 drive_1)
+    assert m_rgb["classes"] == m_rgbd["classes"] == [0, 2, 5, 10, 13]
+    assert m_rgb["class_list_names"] == ["road", "building", "pole", "sky", "car"]
+    predicted = np.asarray(m_rgb["confusion"]).sum(axis=0) > 0
+    assert m_rgb["stray"] == [n for i, n in enumerate(m_rgb["class_names"]) if predicted[i] and i not in
+                              m_rgb["classes"]] and m_rgb["stray"]   # the noise predicts every class somewhere
+    assert list(m_rgb["per_drive"]) == ["drive_0", "drive_1"]
+    for key, total in (("all", m_rgb["confusion"]), ("upper", m_rgb["regions"]["upper"]["confusion"])):
+        assert np.sum([np.asarray(g[key]) for g in m_rgb["per_drive"].values()], axis=0).tolist() == total
+    assert m_rgb["regions"]["upper"]["classes"] != m_rgb["regions"]["lower"]["classes"]
+
+    out = tmp_path / "report"
+    assert main(["compare", "--eval", f"adapnet_rgb={rgb}", "--eval", f"ssma_scadc={rgbd}", "--out", str(out),
+                 "--examples", "0", "--bootstrap", "300", "--bootstrap-seed", "3"]) == 0
+    printed = capsys.readouterr().out
+    report = json.loads((out / "report.json").read_text())
+    assert report["classes"] == m_rgb["classes"] and report["class_list_names"] == m_rgb["class_list_names"]
+    assert report["classes_upper"] == m_rgb["regions"]["upper"]["classes"]
+    assert report["classes_lower"] == m_rgb["regions"]["lower"]["classes"]
+    ssma = report["models"]["ssma_scadc"]
+    assert ssma["scores"]["miou_fixed"]["mean"] == pytest.approx(m_rgbd["miou_fixed"])
+    assert ssma["scores"]["upper_miou_fixed"]["mean"] == pytest.approx(m_rgbd["regions"]["upper"]["miou_fixed"])
+    assert ssma["scores"]["lower_miou_fixed"]["values"] == [pytest.approx(m_rgbd["regions"]["lower"]["miou_fixed"])]
+    assert ssma["excluded"] == m_rgbd["excluded_fixed"] and ssma["stray"] == m_rgbd["stray"]
+    comps = report["comparisons"]
+    assert [(c["a"], c["b"], c["metric"]) for c in comps] == [
+        ("ssma_scadc", "adapnet_rgb", m) for m in ("miou", "miou_upper", "miou_lower")]
+    assert comps[0]["diff"] == pytest.approx(m_rgbd["miou_fixed"] - m_rgb["miou_fixed"])
+    assert comps[1]["diff"] == pytest.approx(m_rgbd["regions"]["upper"]["miou_fixed"]
+                                             - m_rgb["regions"]["upper"]["miou_fixed"])
+    assert all(c["n_drives"] == 2 and c["n_resamples"] == 300 and c["lo"] <= c["diff"] <= c["hi"] for c in comps)
+    md = (out / "report.md").read_text()
+    assert "## Paired differences" in md and "mIoU (fixed list)" in md.split("## Summary")[1]
+    for c in comps:
+        assert f"- {verdict(c)}" in md and verdict(c) in printed
+    assert "Fixed class list (5 classes with ground-truth pixels in the scored frames): road, building, pole, sky, " \
+           "car." in md
+    if ssma["stray"]:
+        assert f"`ssma_scadc` predicts classes absent from the ground truth (stray): {', '.join(ssma['stray'])}." in md
+
+    # --pair picks the comparisons (A - B)
+    out2 = tmp_path / "report2"
+    assert main(["compare", "--eval", f"adapnet_rgb={rgb}", "--eval", f"ssma_scadc={rgbd}", "--out", str(out2),
+                 "--examples", "0", "--pair", "adapnet_rgb:ssma_scadc", "--bootstrap", "50"]) == 0
+    comps2 = json.loads((out2 / "report.json").read_text())["comparisons"]
+    assert [c["a"] for c in comps2] == ["adapnet_rgb"] * 3
+    assert comps2[0]["diff"] == pytest.approx(-comps[0]["diff"])
+    assert main(["compare", "--eval", f"a={rgb}", "--eval", f"b={rgbd}", "--out", str(tmp_path / "r3"),
+                 "--pair", "a:c"]) == 2
+    assert "'c' is none of the models" in capsys.readouterr().err
+
+
+def test_compare_reads_evaluations_written_before_the_fixed_list(dataset, tmp_path):
+    rgb = _evaluate(dataset, "rgb")
+    rgbd = _evaluate(dataset, "rgbd", "--depth", "scadc")
+    m_rgbd = json.loads((rgbd / "metrics.json").read_text())
+    old = tmp_path / "old_eval"
+    old.mkdir()
+    legacy = {k: v for k, v in m_rgbd.items()
+              if k not in ("per_drive", "classes", "class_list_names", "miou_fixed", "excluded_fixed", "stray")}
+    legacy["regions"] = {r: {k: v for k, v in s.items() if k not in ("classes", "class_list_names", "miou_fixed",
+                                                                     "excluded_fixed", "stray")}
+                         for r, s in m_rgbd["regions"].items()}
+    (old / "metrics.json").write_text(json.dumps(legacy))
+    out = tmp_path / "report"
+    assert main(["compare", "--eval", f"rgb={rgb}", "--eval", f"old={old}", "--out", str(out), "--examples",
+                 "0"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["comparisons"] == [] and report["classes"] == m_rgbd["classes"]
+    assert report["models"]["old"]["scores"]["miou_fixed"]["mean"] == pytest.approx(m_rgbd["miou_fixed"])
+    md = (out / "report.md").read_text()
+    assert "paired differences left out: `old` record no per-drive confusion" in md.split("## Notes")[1]
+    # evaluations with other ground-truth classes are refused, naming both folders
+    other = tmp_path / "other_eval"
+    other.mkdir()
+    changed = dict(m_rgbd, classes=[0, 2, 10, 13])
+    (other / "metrics.json").write_text(json.dumps(changed))
+    from depthseg.errors import DepthsegError
+    from depthseg.report.evaluations import group_evaluations, load_evaluation
+
+    with pytest.raises(DepthsegError, match=r"other_eval/metrics.json: other ground-truth classes than .*eval_rgb"):
+        group_evaluations([load_evaluation(f"rgb={rgb}"), load_evaluation(f"x={other}")])

@@ -2,7 +2,8 @@
 
 ``NAME`` is a model name with an optional seed tag (``ssma_scadc@1``); evaluations sharing a model name form one
 group, reported as mean +- standard deviation over its runs (sample standard deviation, n - 1; none for a single
-run).
+run). Evaluations of other frames, or of frames with other ground-truth classes (the fixed class lists of
+:func:`class_lists`), are refused.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 
 from depthseg.errors import DepthsegError
 from depthseg.segmentation.evaluate import KIND, MARKER
+from depthseg.segmentation.metrics import REGION_NAMES, gt_classes
 
 NAME_RE = re.compile(r"^(?P<model>[A-Za-z0-9_.+-]+)(@(?P<seed>[A-Za-z0-9_.-]+))?$")
 REQUIRED_KEYS = ("miou", "pixel_accuracy", "iou", "regions", "confusion", "frames", "class_names")
@@ -76,12 +78,24 @@ def load_evaluation(text: str) -> Evaluation:
     return Evaluation(name, model, seed, folder, metrics)
 
 
+def class_lists(metrics: dict) -> dict[str, list[int] | None]:
+    """The fixed class lists of one metrics.json, ``{"all", "upper", "lower": [train ids] | None}`` (None: no
+    regions): its ``classes`` or, in evaluations written before they were recorded, the classes with ground-truth
+    pixels in its confusion matrices."""
+    def of(scores: dict | None) -> list[int] | None:
+        if scores is None:
+            return None
+        return [int(c) for c in scores["classes"]] if "classes" in scores else gt_classes(scores["confusion"])
+    regions = metrics.get("regions") or {}
+    return {"all": of(metrics), **{r: of(regions.get(r)) for r in REGION_NAMES}}
+
+
 def group_evaluations(evaluations: Sequence[Evaluation]) -> list[ModelGroup]:
     """Group by model name, in order of first appearance.
 
     Raises:
-        DepthsegError: a name given twice, or evaluations of different classes or frames (their scores could not
-            be compared).
+        DepthsegError: a name given twice, or evaluations of different classes, frames or ground-truth class lists
+            (their scores could not be compared).
     """
     names = [e.name for e in evaluations]
     dup = sorted({n for n in names if names.count(n) > 1})
@@ -95,6 +109,9 @@ def group_evaluations(evaluations: Sequence[Evaluation]) -> list[ModelGroup]:
             raise DepthsegError(f"{e.folder / MARKER}: scored other frames than {ref.folder / MARKER} "
                                 f"({len(e.metrics['frames'])} vs {len(ref.metrics['frames'])}); compare "
                                 f"evaluations of one split")
+        if class_lists(e.metrics) != class_lists(ref.metrics):
+            raise DepthsegError(f"{e.folder / MARKER}: other ground-truth classes than {ref.folder / MARKER} (the "
+                                f"same frames with other labels?); compare evaluations of one dataset")
     groups: dict[str, list[Evaluation]] = {}
     for e in evaluations:
         groups.setdefault(e.model, []).append(e)

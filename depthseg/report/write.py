@@ -16,7 +16,8 @@ MARKER = "report.json"
 
 
 def write_report(eval_args: Sequence[str], out: str | Path, *, baseline: str | None = None, examples: int = 4,
-                 overwrite: bool = False) -> dict:
+                 overwrite: bool = False, pairs: Sequence[tuple[str, str]] | None = None, bootstrap: int = 1000,
+                 bootstrap_seed: int = 0) -> dict:
     """Read the evaluations, build the report and publish ``out``.
 
     Args:
@@ -24,12 +25,15 @@ def write_report(eval_args: Sequence[str], out: str | Path, *, baseline: str | N
         out: the report folder; an existing report is replaced only with ``overwrite``.
         baseline: the model the differences are taken to (default: the first).
         examples: frames in the qualitative grid (0 = none).
+        pairs: ``(a, b)`` models whose paired bootstrap difference ``a - b`` is reported (default: every model
+            against the baseline).
+        bootstrap, bootstrap_seed: resamples (0 = no paired differences) and seed of the bootstrap over drives.
 
     Returns:
         the report dict written as ``report.json``.
     """
     groups = group_evaluations([load_evaluation(a) for a in eval_args])
-    report = build_report(groups, baseline)
+    report = build_report(groups, baseline, pairs=pairs, n_resamples=bootstrap, bootstrap_seed=bootstrap_seed)
     from depthseg.report import figures as fig  # matplotlib only when a report is drawn
 
     stage = StagedDir(out, overwrite, marker=MARKER, tool="compare")
