@@ -77,6 +77,7 @@ fusion:
   depth_checkpoint: ""
   experts: frozen
   expert_lr_scale: 0.1
+  decoder_init: none         # rgb: the fused decoder starts from the RGB expert's (a deviation; none as released)
 joint:                       # stage 3 (model.arch: scadc_ssma) only
   scadc_checkpoint: ""
   ssma_checkpoint: ""

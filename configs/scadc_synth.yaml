@@ -53,7 +53,7 @@ data:
   root: runs/demo/rgbd
   stereo: sgbm
   lidar: ipbasic
-  target: dense             # the synthetic world has full-frame ground truth
+  target: groundtruth       # the KITTI way: accumulated lidar ground truth, lower scene only (dense = an oracle)
   train_split: train
   val_split: val
   resize: [128, 416]        # whole frames, resized (nearest)

@@ -20,3 +20,4 @@ fusion:
   depth_checkpoint: runs/adapnet_depth_cityscapes/checkpoints/best.pt
   experts: frozen
   expert_lr_scale: 0.1
+  decoder_init: none         # rgb: the fused decoder starts from the RGB expert's (a deviation; none as released)

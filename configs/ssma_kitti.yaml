@@ -15,3 +15,4 @@ fusion:
   depth_checkpoint: runs/adapnet_depth_kitti/checkpoints/best.pt
   experts: frozen
   expert_lr_scale: 0.1
+  decoder_init: none         # rgb: the fused decoder starts from the RGB expert's (a deviation; none as released)

@@ -12,47 +12,81 @@ from depthseg.data.layout import DatasetLayout
 from depthseg.io.images import read_png_unchanged as read_label_png
 
 
+def _confusion(layout, folder, ids, region=None):
+    """The 19x19 confusion of the saved predictions of ``folder`` over ``ids`` (rows ground truth)."""
+    from depthseg.segmentation.evaluate import upper_mask_of
+
+    conf = np.zeros((19, 19), np.int64)
+    for fid in ids:
+        pred = read_label_png(folder / "pred" / f"{fid}.png")
+        label = read_label_png(layout.semantic(fid))
+        ok = label != 255
+        if region is not None:
+            upper = upper_mask_of(layout, fid)
+            ok &= upper if region == "upper" else ~upper
+        conf += np.bincount(label[ok].astype(np.int64) * 19 + pred[ok], minlength=19 * 19).reshape(19, 19)
+    return conf
+
+
 @pytest.mark.slow
 def test_quick_demo_runs_every_stage_writes_its_report_and_a_rerun_skips_everything(tmp_path, capsys):
     out = tmp_path / "demo"
     args = ["demo", "--quick", "--out", str(out), "--workers", "1"]
     assert main(args) == 0
     printed = capsys.readouterr().out
-    assert "[demo 13/13] compare" in printed and "demo finished" in printed
+    n_stages = printed.count("running depthseg")
+    assert f"[demo {n_stages}/{n_stages}] compare" in printed and "demo finished" in printed
 
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["models"]) == {"adapnet_rgb", "ssma_scadc"}
+    assert summary["split"] == "test" and summary["tuning_split"] == "val"
+    assert set(summary["models"]) == {"adapnet_rgb", "adapnet_rgb_matched", "adapnet_scadc", "ssma_scadc",
+                                      "ssma_shuffled"}
     assert set(summary["depth"]) == {"sgbm", "ipbasic", "scadc"}
-    for model in summary["models"].values():
+    assert summary["depth"]["scadc"]["targets"] == "groundtruth" and summary["depth"]["scadc"]["split"] == "test"
+    models = summary["models"]
+    rgb, fused = models["adapnet_rgb"]["steps"], models["ssma_scadc"]["steps"]
+    assert models["adapnet_rgb_matched"]["steps"] == rgb + models["ssma_scadc"]["trainings"]["ssma_scadc"]
+    assert fused == sum(models["ssma_scadc"]["trainings"].values()) > rgb
+    for model in models.values():
         assert 0.0 <= model["miou"] <= 1.0 and model["eval_dir"].startswith("eval/")
+    pairs = {(c["a"], c["b"], c["metric"]) for c in summary["comparisons"]}
+    for other in ("adapnet_rgb", "adapnet_rgb_matched", "ssma_shuffled"):
+        for metric in ("miou", "miou_upper"):
+            assert ("ssma_scadc", other, metric) in pairs
+    for c in summary["comparisons"]:
+        assert c["lo"] <= c["diff"] <= c["hi"]
+    assert len(summary["verdicts"]) == len(summary["comparisons"])
     assert summary["seconds"]["train-scadc"] > 0
     report = (out / "report.md").read_text()
-    rgb = summary["models"]["adapnet_rgb"]
-    assert f"| adapnet_rgb | none | {100 * rgb['miou']:.2f} |" in report  # the report states the run's numbers
+    assert f"| adapnet_rgb | none | {rgb} | {100 * models['adapnet_rgb']['miou']:.2f} |" in report
+    assert all(v in report for v in summary["verdicts"])  # the verdicts are the generated sentences
 
-    # the scored drives are in no network's training data
+    # the scored drives are in no network's training data, nor in SCADC's
     layout = DatasetLayout(out / "rgbd")
-    assert not set(summary["drives"]["val"]) & set(summary["drives"]["train"])
+    test_drives = set(summary["drives"]["test"])
+    assert test_drives and not test_drives & (set(summary["drives"]["train"]) | set(summary["drives"]["val"]))
+    assert test_drives <= set(layout.read_val_drives())  # held out of any depth network's training
     for name in summary["models"]:
         metrics = json.loads((out / "eval" / name / "metrics.json").read_text())
+        assert metrics["split"] == "test" and set(metrics["drives"]) == test_drives
         assert not set(metrics["drives"]) & set(metrics["model"]["trained_drives"])
 
-    # each model's mIoU recomputed from its saved predictions and the labels
-    for name, model in summary["models"].items():
-        conf = np.zeros((19, 19), np.int64)
-        for fid in layout.read_split("val"):
-            pred = read_label_png(out / "eval" / name / "pred" / f"{fid}.png")
-            label = read_label_png(layout.semantic(fid))
-            ok = label != 255
-            conf += np.bincount(label[ok].astype(np.int64) * 19 + pred[ok], minlength=19 * 19).reshape(19, 19)
-        tp, present = np.diag(conf), (conf.sum(0) + conf.sum(1)) > 0
-        iou = tp[present] / (conf.sum(0) + conf.sum(1) - tp)[present]
-        assert model["miou"] == pytest.approx(iou.mean(), abs=1e-6)
+    # each model's fixed-list mIoU recomputed from its saved predictions and the labels
+    ids = layout.read_split("test")
+    for key, region, classes in (("miou", None, "classes"), ("miou_upper", "upper", "classes_upper"),
+                                 ("miou_lower", "lower", "classes_lower")):
+        listed = summary[classes]
+        for name, model in models.items():
+            conf = _confusion(layout, out / model["eval_dir"], ids, region)
+            assert sorted(np.flatnonzero(conf.sum(1)).tolist()) == listed
+            tp = np.diag(conf)[listed]
+            iou = tp / (conf.sum(0) + conf.sum(1) - np.diag(conf))[listed]
+            assert model[key] == pytest.approx(iou.mean(), abs=1e-9), (name, key)
 
     # a rerun continues: every stage is done, nothing runs again
     assert main(args) == 0
     printed = capsys.readouterr().out
-    assert printed.count("done earlier") == 13 and "running depthseg" not in printed
+    assert printed.count("done earlier") == n_stages and "running depthseg" not in printed
 
 
 def test_demo_never_uses_or_replaces_a_folder_it_did_not_write(tmp_path, capsys):
@@ -84,5 +118,8 @@ def test_demo_stages_keep_validation_drives_out_of_training():
             overrides = [a for a in s.argv[3:] if "=" in a and "?" not in a]
             config = load_config(SegConfig if s.argv[0] == "train-seg" else ScadcTrainConfig, s.argv[2], overrides)
             assert str(config.train.output_dir) == f"/x/train/{s.name[len('train-'):]}"
-            assert (config.data.train_split, config.data.val_split) == ("train", "val")
-    assert trainings == 1 + 3 * (1 + 3 * 2)
+            assert (config.data.train_split, config.data.val_split) == ("train", "val")  # choices on val
+        if s.argv[0] == "evaluate-seg":
+            assert s.argv[s.argv.index("--split") + 1] == "test"  # scores on test
+    # SCADC; per seed: RGB, the matched control, and an expert + SSMA for each source and for the shuffled control
+    assert trainings == 1 + 3 * (2 + 2 * 4)

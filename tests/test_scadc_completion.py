@@ -42,6 +42,9 @@ def make_dataset(root: Path, drives=("2011_09_26_drive_0001_sync", "2011_09_26_d
             sparse = np.where(rng.random((H, W)) < 0.2, gt, 0).astype(np.float32)
             sparse[: H // 3] = 0
             write_depth_png(root / "dense" / f"{fid}.png", gt)
+            lidar_gt = gt.copy()
+            lidar_gt[: H // 3] = 0  # lidar ground truth stops at the lidar's reach
+            write_depth_png(root / "groundtruth" / f"{fid}.png", lidar_gt)
             atomic_write_png(root / "image_2" / f"{fid}.png", np.full((H, W, 3), 128, np.uint8))
             write_depth_png(root / "velodyne_raw" / f"{fid}.png", sparse)
             write_depth_png(root / "depth" / "sgbm" / f"{fid}.png", gt + rng.normal(0, 1, gt.shape).astype(np.float32))
@@ -236,6 +239,35 @@ def test_confidence_codec_and_guide_twin():
     sparse[2, 3] = 4.0
     sparse[4, 1] = 9.0
     assert np.allclose(guide_map(sparse, 0.6), guide_confidence(torch.from_numpy(sparse), 0.6).numpy(), atol=1e-6)
+
+
+def test_synthetic_presets_train_on_lidar_ground_truth_and_never_read_dense(tmp_path, capsys):
+    """The synthetic SCADC preset (and the demo's SCADC stage) trains the KITTI way: targets are the lidar ground
+    truth; with the dense ground truth removed from the dataset, its training still runs."""
+    from depthseg.cli import main
+    from depthseg.pipeline.demo import PRESETS, demo_stages
+
+    assert load_config(ScadcTrainConfig, REPO / "configs" / "scadc_synth.yaml").data.target == "groundtruth"
+    stage = next(s for s in demo_stages(Path("/x"), PRESETS["default"], 0, 1) if s.name == "train-scadc")
+    overrides = [a for a in stage.argv[3:] if "=" in a]
+    assert load_config(ScadcTrainConfig, stage.argv[2], overrides).data.target == "groundtruth"
+    make_dataset(tmp_path / "data")
+    import shutil
+
+    shutil.rmtree(tmp_path / "data" / "dense")
+    status = main(["train-depth", "--config", str(REPO / "configs" / "scadc_synth.yaml"),
+                   f"data.root={tmp_path / 'data'}", f"train.output_dir={tmp_path / 'run'}", "train.steps=2",
+                   "train.batch_size=2", "train.progress=false", "train.val_every=2", "data.resize=[32, 48]",
+                   "data.crop=[32, 48]", "model.width=4", "model.apc_width=4"])
+    assert status == 0, capsys.readouterr().err
+    state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=True)
+    assert state["config"]["data"]["target"] == "groundtruth"
+    # the same run with the oracle targets needs the dense maps, and says so
+    status = main(["train-depth", "--config", str(REPO / "configs" / "scadc_synth.yaml"),
+                   f"data.root={tmp_path / 'data'}", f"train.output_dir={tmp_path / 'run2'}", "train.steps=2",
+                   "train.batch_size=2", "train.progress=false", "data.resize=[32, 48]", "data.crop=[32, 48]",
+                   "model.width=4", "model.apc_width=4", "data.target=dense"])
+    assert status == 2 and "dense" in capsys.readouterr().err
 
 
 def test_train_depth_command_instant(tmp_path):

@@ -91,6 +91,25 @@ def test_stage2_frozen_experts_stay_unchanged(experts):
         assert torch.equal(value, source["encoder." + rest]), key
 
 
+def test_stage2_decoder_init_starts_from_the_rgb_experts_decoder(experts):
+    from depthseg.engine.checkpoint import apply_init_source
+
+    tmp, paths = experts
+    rgb = model_from_checkpoint(paths["rgb"]).model.state_dict()
+    for init, same in (("rgb", True), ("none", False)):
+        cfg = _config(tmp, "ssma_synth.yaml", f"ssma_dec_{init}", f"fusion.rgb_checkpoint={paths['rgb']}",
+                      f"fusion.depth_checkpoint={paths['depth']}", f"fusion.decoder_init={init}")
+        task = SegmentationTask(cfg)
+        model = task.build_model()
+        taken: dict[str, str] = {}
+        for source in task.init_sources():
+            apply_init_source(model, source, taken)
+        state = model.state_dict()
+        decoder = [k for k in rgb if k.startswith("decoder.") and k.endswith("weight")]
+        assert decoder and all(torch.equal(state[k], rgb[k]) == same for k in decoder), init
+        assert any(k.startswith("decoder.gate_") for k in state)  # SSMA's own skip gates start new
+
+
 def test_stage2_finetune_groups_and_lower_lr(experts):
     tmp, paths = experts
     cfg = _config(tmp, "ssma_synth.yaml", "ssma_ft", f"fusion.rgb_checkpoint={paths['rgb']}",

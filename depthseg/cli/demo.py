@@ -1,16 +1,17 @@
 """Run the paper's experiment end to end on a synthetic world, with the same commands a user runs on KITTI:
 
   synth -> match-raw -> depth sgbm, ipbasic -> train-depth (SCADC) -> depth scadc -> evaluate-depth ->
-  train-seg (AdapNet++ RGB, the depth expert, SSMA RGB + SCADC depth) -> evaluate-seg -> compare
+  train-seg (AdapNet++ RGB, the compute-matched RGB control, the depth expert, SSMA RGB + SCADC depth, the
+  shuffled-depth control) -> evaluate-seg (test drives) -> compare (fixed classes, paired bootstrap intervals)
 
 Everything goes under --out (default runs/demo): report.md with its figures, summary.json, one evaluation folder
 per model in eval/<model>/, the dataset in rgbd/ and the trainings in train/. Each stage prints the command it
 runs and its seconds. A rerun continues where a stopped one ended (finished stages are skipped, an interrupted
 training resumes); --overwrite starts again.
 
-Presets: default (at most about ten minutes on two CPU cores), --quick (about a minute; a smoke test),
---full (SCADC, IP-Basic and SGBM depth, three seeds each, mean +- std; about 25 minutes estimated from the
-default's stage times, not yet run end to end).
+Presets: default (AdapNet++ RGB, SSMA + SCADC depth and two controls: the compute-matched RGB model and SSMA on
+SCADC depth of another drive's frame; scored on the test drives with bootstrap intervals), --quick (a smoke test
+of the chain: its scores mean nothing), --full (SCADC, IP-Basic and SGBM depth, three seeds each).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="demo folder (default runs/demo)")
     size = p.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="a tiny world and a few steps (about a minute)")
-    size.add_argument("--full", action="store_true", help="every depth source, three seeds (about 25 min, estimated)")
+    size.add_argument("--full", action="store_true", help="every depth source, three seeds each, with the controls")
     p.add_argument("--drives", type=int, default=None, help="synthetic drives (default: the preset's)")
     p.add_argument("--frames-per-drive", type=int, default=None, help="frames a drive (default: the preset's)")
     p.add_argument("--size", default=None, help="image WIDTHxHEIGHT (default: the preset's)")
@@ -86,15 +87,25 @@ def run(args: argparse.Namespace) -> int:
     pipeline.run()
     seconds = pipeline.seconds()
     from depthseg.data.layout import DatasetLayout
+    from depthseg.pipeline.demo import SCORED_SPLIT, TUNING_SPLIT, scored_models
 
     layout = DatasetLayout(out / "rgbd")
     world = {"drives": preset.drives, "frames_per_drive": preset.frames_per_drive, "size": preset.size,
-             "semantics_every": preset.semantics_every, "train_frames": len(layout.read_split("train")),
-             "val_frames": len(layout.read_split("val"))}
+             "semantics_every": preset.semantics_every, "ratio": preset.ratio,
+             "train_frames": len(layout.read_split("train")), "val_frames": len(layout.read_split(TUNING_SPLIT)),
+             "test_frames": len(layout.read_split(SCORED_SPLIT))}
     budget = {"scadc": preset.scadc_steps, "adapnet_rgb": preset.rgb_steps, "depth expert": preset.depth_steps,
-              "ssma": preset.ssma_steps}
+              "ssma fusion": preset.ssma_steps, "adapnet_rgb_matched": preset.rgb_steps + preset.ssma_steps}
+    trainings = {model: runs for model, _, runs in scored_models(preset)}
+    scadc_targets = _scadc_targets(out / "train" / "scadc" / "checkpoints" / "last.pt")
+    notes = ["SCADC depth of the training frames is in-sample (SCADC trained on those frames); the scored frames' "
+             "is not (their drives are held out of SCADC's training). Cross-fitted depth by drive folds is not "
+             "built yet.",
+             "Plateau not measured in this preset: the segmenters' budgets were not shown to be converged "
+             "(a learning curve over budgets is needed), so the comparison may be under-trained."]
     summary = build_summary(out, preset=name, seed=args.seed, seeds=preset.seeds, world=world, budget=budget,
-                            seconds=seconds)
+                            trainings=trainings, seconds=seconds, scadc_targets=scadc_targets,
+                            split=SCORED_SPLIT, tuning_split=TUNING_SPLIT, notes=notes)
     write_summary(out, summary)
     _print_table(summary)
     print(f"\ndemo finished in {time.perf_counter() - t0:.0f} s (all stages: {summary['seconds']['total']:.0f} s): "
@@ -102,10 +113,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scadc_targets(checkpoint: Path) -> str:
+    """``data.target`` of the SCADC checkpoint the run trained (what its loss saw)."""
+    import torch
+
+    state = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    return str(state["config"]["data"]["target"])
+
+
 def _print_table(summary: dict) -> None:
-    print("\nmodel            depth     mIoU   upper   lower  (validation drives, percent)")
+    print(f"\nmodel                 depth          mIoU   upper   lower  ({summary['split']} drives, fixed class "
+          f"lists, percent)")
     for model, m in summary["models"].items():
         def p(v):
             return "    -" if v is None else f"{100 * v:6.2f}"
 
-        print(f"{model:<16} {(m['depth'] or 'none'):<8} {p(m['miou'])} {p(m['miou_upper'])} {p(m['miou_lower'])}")
+        print(f"{model:<21} {(m['depth'] or 'none'):<13} {p(m['miou'])} {p(m['miou_upper'])} {p(m['miou_lower'])}")
+    for v in summary["verdicts"]:
+        print(v)

@@ -169,6 +169,7 @@ def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequ
             (or unknown) settings in the folder.
     """
     check_folder_name(source.name, f"source {source.kind!r}: output folder")
+    source.bind(layout)
     for name in source.requires:
         for fid in frame_ids:
             require_file(layout.depth(name, fid), f"input depth map of source {name!r} needed by {source.name!r}",

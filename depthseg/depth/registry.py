@@ -9,6 +9,7 @@ from __future__ import annotations
 from depthseg.depth.external import ExternalSource
 from depthseg.depth.ipbasic_source import IPBasicSource
 from depthseg.depth.scadc_source import ScadcSource
+from depthseg.depth.shuffled import ShuffledSource
 from depthseg.depth.source import DepthSource, SourceSpec
 from depthseg.depth.stereo import SGBMSource
 from depthseg.errors import DepthsegError
@@ -24,7 +25,7 @@ def register(cls: type[DepthSource]) -> type[DepthSource]:
     return cls
 
 
-for _cls in (SGBMSource, IPBasicSource, ExternalSource, ScadcSource):
+for _cls in (SGBMSource, IPBasicSource, ExternalSource, ScadcSource, ShuffledSource):
     register(_cls)
 
 
@@ -37,5 +38,5 @@ def build_source(spec: str) -> DepthSource:
     parsed = SourceSpec.parse(spec)
     if parsed.name not in SOURCES:
         raise DepthsegError(f"unknown depth source {parsed.name!r}; valid: {', '.join(sorted(SOURCES))} "
-                            f"(external as external:DIR)")
+                            f"(external as external:DIR, shuffle as shuffle:FOLDER)")
     return SOURCES[parsed.name].from_spec(parsed)

@@ -156,6 +156,11 @@ class DepthSource(ABC):
         """The settings that produced the maps, for provenance (JSON-ready)."""
         return {"kind": self.kind}
 
+    def bind(self, layout: Any) -> None:
+        """Read what the source needs of the whole dataset before the first frame (the shuffle control: its
+        splits and drives); called by :func:`depthseg.depth.generate.write_depth_maps`. Nothing by default."""
+        return None
+
     def write_extras(self, layout: Any, frame_id: str) -> None:
         """Write side outputs of the frame just computed (SCADC: its confidence map); nothing by default."""
         return None

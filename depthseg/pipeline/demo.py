@@ -1,13 +1,15 @@
 """The paper's experiment on the synthetic world, as the stages a user would type (``depthseg demo``).
 
-synth -> match-raw -> depth (sgbm, ipbasic) -> train-depth (SCADC) -> depth (scadc) -> evaluate-depth ->
-train-seg (AdapNet++ RGB; the depth expert on SCADC depth; SSMA RGB + SCADC depth) -> evaluate-seg -> compare ->
-summary.json and report.md.
+synth -> match-raw (train / val / test by drive) -> depth (sgbm, ipbasic) -> train-depth (SCADC on lidar ground
+truth, the KITTI way) -> depth (scadc; shuffle:scadc for the control) -> evaluate-depth (val, test) -> train-seg
+(AdapNet++ RGB; the compute-matched RGB control; the depth expert on SCADC depth; SSMA RGB + SCADC depth; the
+shuffled-depth control's expert and SSMA) -> evaluate-seg (test) -> compare (fixed class list, paired bootstrap
+over the test drives) -> summary.json and report.md.
 
-Three presets share that chain: ``quick`` (a tiny world and a few steps: about a minute, for tests), ``default``
-(at most ten minutes on two CPU cores) and ``full`` (every depth source, three seeds each, mean +- std). The
-split is by drive, and SCADC reads only the training split (less any validation drive), so no frame or drive
-that is scored was seen by any network whose output the comparison uses.
+Three presets share that chain: ``quick`` (a tiny world and a few steps, for tests), ``default`` and ``full``
+(every depth source, three seeds each). Splits are by drive: SCADC and every segmenter train on the training
+drives only, every choice (presets, learning rates, steps) is made on ``val``, and only ``test`` is scored. SCADC
+depth of the training frames is in-sample (SCADC trained on those frames); the report says so.
 """
 
 from __future__ import annotations
@@ -27,12 +29,17 @@ class DemoPreset:
 
     Attributes:
         drives, frames_per_drive, size, semantics_every: the synthetic world.
-        scadc_steps, rgb_steps, depth_steps, ssma_steps: optimiser steps of each training.
+        ratio: match-raw's ``TRAIN:VAL:TEST`` (drive-disjoint splits; choices are made on val, scores on test).
+        scadc_steps, rgb_steps, depth_steps, ssma_steps: optimiser steps of each training (the compute-matched
+            RGB control gets ``rgb_steps + ssma_steps``, the steps of the SSMA chain's RGB path).
         seg_resize: the scale segmenters train and run at (evaluation is at the labels' full size).
         crop: segmentation training crop ``[h, w]`` of the resized frames. batch: segmentation batch size.
         scadc_size: the size SCADC trains and runs at (whole frames, resized; multiples of 4).
         sources: depth sources that get a depth expert and an SSMA (``scadc`` always).
         seeds: training seeds (every segmenter is trained once per seed).
+        controls: the controls trained for every seed: ``adapnet_rgb_matched`` (RGB, the SSMA chain's RGB-path
+            steps), ``ssma_shuffled`` (SSMA on SCADC depth of another drive's frame).
+        bootstrap: resamples of the paired bootstrap over the scored drives.
         examples: frames in the report's qualitative grid.
     """
 
@@ -40,6 +47,7 @@ class DemoPreset:
     frames_per_drive: int
     size: str
     semantics_every: int
+    ratio: str
     scadc_steps: int
     rgb_steps: int
     depth_steps: int
@@ -50,26 +58,54 @@ class DemoPreset:
     scadc_size: tuple[int, int]
     sources: tuple[str, ...]
     seeds: tuple[int, ...]
+    controls: tuple[str, ...] = ("adapnet_rgb_matched", "ssma_shuffled")
+    bootstrap: int = 1000
     examples: int = 4
 
 
+_WORLD = dict(drives=34, frames_per_drive=12, size="414x125", semantics_every=1, ratio="22:4:8")
+_BUDGET = dict(scadc_steps=300, rgb_steps=600, depth_steps=600, ssma_steps=300, seg_resize=0.5, crop=(64, 208),
+               batch=8, scadc_size=(128, 416))
 PRESETS = {
-    "quick": DemoPreset(drives=6, frames_per_drive=6, size="208x64", semantics_every=1, scadc_steps=12,
-                        rgb_steps=12, depth_steps=12, ssma_steps=12, seg_resize=0.5, crop=(32, 104), batch=4,
-                        scadc_size=(64, 208), sources=("scadc",), seeds=(0,), examples=2),
-    # 397 s on two idle cores; the figures in README.md come from this preset
-    "default": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=300,
-                          rgb_steps=300, depth_steps=300, ssma_steps=300, seg_resize=0.5, crop=(64, 208), batch=8,
-                          scadc_size=(128, 416), sources=("scadc",), seeds=(0,)),
-    "full": DemoPreset(drives=25, frames_per_drive=12, size="414x125", semantics_every=1, scadc_steps=300,
-                       rgb_steps=300, depth_steps=300, ssma_steps=300, seg_resize=0.5, crop=(64, 208), batch=8,
-                       scadc_size=(128, 416), sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2)),
+    "quick": DemoPreset(drives=8, frames_per_drive=6, size="208x64", semantics_every=1, ratio="4:2:2",
+                        scadc_steps=12, rgb_steps=12, depth_steps=12, ssma_steps=12, seg_resize=0.5, crop=(32, 104),
+                        batch=4, scadc_size=(64, 208), sources=("scadc",), seeds=(0,), bootstrap=200, examples=2),
+    "default": DemoPreset(**_WORLD, **_BUDGET, sources=("scadc",), seeds=(0,)),
+    "full": DemoPreset(**_WORLD, **_BUDGET, sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2)),
 }
+SCORED_SPLIT = "test"
+TUNING_SPLIT = "val"
+SHUFFLED = "shuffle-scadc"  # the folder of `depthseg depth --source shuffle:scadc`
 
 
 def run_name(base: str, seed: int, seeds: tuple[int, ...]) -> str:
     """``adapnet_rgb`` for a one-seed demo, ``adapnet_rgb@1`` (the compare command's seed syntax) otherwise."""
     return base if len(seeds) == 1 else f"{base}@{seed}"
+
+
+def scored_models(preset: DemoPreset) -> list[tuple[str, str | None, dict[str, int]]]:
+    """``(model, depth folder, {training: steps})`` of every scored model, seed-free names, in report order."""
+    rgb, dep, fus = preset.rgb_steps, preset.depth_steps, preset.ssma_steps
+    models: list[tuple[str, str | None, dict[str, int]]] = [("adapnet_rgb", None, {"adapnet_rgb": rgb})]
+    if "adapnet_rgb_matched" in preset.controls:
+        models.append(("adapnet_rgb_matched", None, {"adapnet_rgb_matched": rgb + fus}))
+    for source in preset.sources:
+        models.append((f"adapnet_{source}", source, {f"adapnet_{source}": dep}))
+        models.append((f"ssma_{source}", source, {"adapnet_rgb": rgb, f"adapnet_{source}": dep,
+                                                   f"ssma_{source}": fus}))
+    if "ssma_shuffled" in preset.controls:
+        models.append(("ssma_shuffled", SHUFFLED, {"adapnet_rgb": rgb, "adapnet_shuffled": dep,
+                                                   "ssma_shuffled": fus}))
+    return models
+
+
+def comparison_pairs(preset: DemoPreset) -> list[tuple[str, str]]:
+    """The claims the report tests: SSMA + SCADC against each other model, and against SSMA on the other
+    sources."""
+    names = [m for m, _, _ in scored_models(preset)]
+    pairs = [("ssma_scadc", m) for m in names if m != "ssma_scadc" and not m.startswith("ssma_")]
+    pairs += [("ssma_scadc", m) for m in names if m.startswith("ssma_") and m != "ssma_scadc"]
+    return pairs
 
 
 def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[Stage]:
@@ -79,15 +115,15 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
     stages = [
         Stage("synth", ("synth", "--out", w, "--drives", str(preset.drives), "--frames-per-drive",
                         str(preset.frames_per_drive), "--size", preset.size, "--semantics-every",
-                        str(preset.semantics_every), "--seed", str(seed), "--workers", str(workers)),
-              outputs=(world,), what="a synthetic world in KITTI's layout"),
+                        str(preset.semantics_every), "--seed", str(seed), "--workers", str(workers),
+                        "--lidar-gt", "every"),
+              outputs=(world,), what="a synthetic world in KITTI's layout, lidar ground truth for every frame"),
         Stage("match-raw", ("match-raw", "--semantics", f"{w}/data_semantics", "--raw", f"{w}/raw", "--mapping",
                             f"{w}/devkit/mapping/train_mapping.txt", "--out", d, "--seed", str(seed),
-                            "--dense-depth", f"{w}/dense_depth", "--workers", str(workers),
-                            # KITTI Depth Completion's folders hold frames 5..n-6 of a drive (none when n < 11)
-                            *(("--depth-annotated", f"{w}/data_depth_annotated")
-                              if preset.frames_per_drive >= 11 else ())),
-              outputs=(data,), after=("synth",), what="KITTI Semantics x KITTI Raw -> RGB-D dataset, split by drive"),
+                            "--ratio", preset.ratio, "--dense-depth", f"{w}/dense_depth", "--workers", str(workers),
+                            "--depth-annotated", f"{w}/data_depth_annotated"),
+              outputs=(data,), after=("synth",),
+              what="KITTI Semantics x KITTI Raw -> RGB-D dataset, train / val / test split by drive"),
         Stage("depth-sgbm", ("depth", "--data", d, "--source", "sgbm", "--workers", str(workers)),
               outputs=(data / "depth" / "sgbm",), after=("match-raw",), continues=True, what="stereo depth"),
         Stage("depth-ipbasic", ("depth", "--data", d, "--source", "ipbasic", "--workers", str(workers)),
@@ -100,59 +136,78 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
     stages += [
         Stage("train-scadc", ("train-depth", "--config", str(CONFIGS / "scadc_synth.yaml"), f"data.root={d}",
                               f"train.output_dir={scadc_run}", f"train.steps={preset.scadc_steps}",
-                              f"train.seed={seed}", f"data.resize=[{h},{w}]", f"data.crop=[{h},{w}]"),
+                              f"train.seed={seed}", f"data.resize=[{h},{w}]", f"data.crop=[{h},{w}]",
+                              f"data.val_split={TUNING_SPLIT}"),
               outputs=(scadc_run,), after=("depth-sgbm", "depth-ipbasic"), training=True, continues=True,
-              what="SCADC, CPU preset, on the training drives"),
+              what="SCADC, CPU preset, on the training drives, lidar ground truth as targets (the KITTI way)"),
         # one process: the network runs on torch's own threads (worker processes would each start torch)
         Stage("depth-scadc", ("depth", "--data", d, "--source", f"scadc?checkpoint={scadc_ckpt}", "--workers", "1"),
               outputs=(data / "depth" / "scadc", data / "depth" / "scadc-confidence"), after=("train-scadc",),
               continues=True, what="SCADC depth of every frame"),
-        Stage("evaluate-depth", ("evaluate-depth", "--data", d, "--source", "sgbm", "--source", "ipbasic",
-                                 "--source", "scadc", "--gt", "dense", "--split", "val", "--overwrite"),
-              outputs=(), after=("depth-scadc",), what="depth against full-frame ground truth, lower/upper scene"),
     ]
+    if "ssma_shuffled" in preset.controls:
+        stages.append(Stage("depth-shuffled", ("depth", "--data", d, "--source", "shuffle:scadc"),
+                            outputs=(data / "depth" / SHUFFLED,), after=("depth-scadc",), continues=True,
+                            what="the control's depth: each frame takes SCADC depth of another drive's frame"))
+    for split in (TUNING_SPLIT, SCORED_SPLIT):
+        stages.append(Stage(f"evaluate-depth-{split}", (
+            "evaluate-depth", "--data", d, "--source", "sgbm", "--source", "ipbasic", "--source", "scadc",
+            "--gt", "dense", "--split", split, "--overwrite"), outputs=(), after=("depth-scadc",),
+            what=f"depth against full-frame ground truth on the {split} drives, lower/upper scene"))
+    depth_stage = {"scadc": "depth-scadc", SHUFFLED: "depth-shuffled"}
     evaluations: list[tuple[str, Path]] = []
     for s in preset.seeds:
-        rgb = run_name("adapnet_rgb", s, preset.seeds)
-        rgb_run = train / rgb
-        stages.append(_train_seg(rgb, str(CONFIGS / "adapnet_rgb_synth.yaml"), rgb_run, d, preset,
-                                 preset.rgb_steps, s,
-                                 after=("match-raw",), what="AdapNet++ on RGB"))
-        stages.append(_evaluate_seg(rgb, rgb_run, d, evals / rgb, depth=None))
-        evaluations.append((rgb, evals / rgb))
-        for source in preset.sources:
-            depth_stage = "depth-scadc" if source == "scadc" else f"depth-{source}"
-            expert = run_name(f"adapnet_{source}", s, preset.seeds)
-            fused = run_name(f"ssma_{source}", s, preset.seeds)
-            expert_run, fused_run = train / expert, train / fused
-            stages.append(_train_seg(expert, str(CONFIGS / "adapnet_depth_synth.yaml"), expert_run, d, preset,
-                                     preset.depth_steps, s, after=(depth_stage,), depth=source,
-                                     what=f"the depth expert on {source} depth"))
+        def name(base: str, s: int = s) -> str:
+            return run_name(base, s, preset.seeds)
+
+        rgb_run = train / name("adapnet_rgb")
+        stages.append(_train_seg(name("adapnet_rgb"), "adapnet_rgb_synth.yaml", rgb_run, d, preset,
+                                 preset.rgb_steps, s, after=("match-raw",), what="AdapNet++ on RGB"))
+        if "adapnet_rgb_matched" in preset.controls:
+            stages.append(_train_seg(name("adapnet_rgb_matched"), "adapnet_rgb_synth.yaml",
+                                     train / name("adapnet_rgb_matched"), d, preset,
+                                     preset.rgb_steps + preset.ssma_steps, s, after=("match-raw",),
+                                     what="control: AdapNet++ on RGB with the SSMA chain's RGB-path steps"))
+        experts = [(src, f"adapnet_{src}", f"ssma_{src}") for src in preset.sources]
+        if "ssma_shuffled" in preset.controls:
+            experts.append((SHUFFLED, "adapnet_shuffled", "ssma_shuffled"))
+        for source, expert, fused in experts:
+            expert_run, fused_run = train / name(expert), train / name(fused)
+            stages.append(_train_seg(name(expert), "adapnet_depth_synth.yaml", expert_run, d, preset,
+                                     preset.depth_steps, s, after=(depth_stage.get(source, f"depth-{source}"),),
+                                     depth=source, what=f"the depth expert on {source} depth"))
             stages.append(_train_seg(
-                fused, str(CONFIGS / "ssma_synth.yaml"), fused_run, d, preset, preset.ssma_steps, s,
-                after=(f"train-{rgb}", f"train-{expert}"), depth=source,
+                name(fused), "ssma_synth.yaml", fused_run, d, preset, preset.ssma_steps, s,
+                after=(f"train-{name('adapnet_rgb')}", f"train-{name(expert)}"), depth=source,
                 extra=(f"fusion.rgb_checkpoint={rgb_run / 'checkpoints' / 'best.pt'}",
                        f"fusion.depth_checkpoint={expert_run / 'checkpoints' / 'best.pt'}"),
                 what=f"SSMA, RGB + {source} depth, experts frozen"))
-            stages.append(_evaluate_seg(fused, fused_run, d, evals / fused, depth=source))
-            evaluations.append((fused, evals / fused))
+        for model, source, _ in scored_models(preset):
+            run = name(model)
+            stages.append(_evaluate_seg(run, train / run, d, evals / run, depth=source))
+            evaluations.append((run, evals / run))
     compare = ["compare", "--out", str(out / "report"), "--baseline", "adapnet_rgb", "--examples",
-               str(preset.examples), "--overwrite"]
-    for name, folder in evaluations:
-        compare += ["--eval", f"{name}={folder}"]
+               str(preset.examples), "--bootstrap", str(preset.bootstrap), "--bootstrap-seed", str(seed),
+               "--overwrite"]
+    for run, folder in evaluations:
+        compare += ["--eval", f"{run}={folder}"]
+    for a, b in comparison_pairs(preset):
+        compare += ["--pair", f"{a}:{b}"]
     stages.append(Stage("compare", tuple(compare), outputs=(out / "report",),
                         after=tuple(f"evaluate-{n}" for n, _ in evaluations),
-                        what="the comparison: tables, per-class IoU, confusion matrices, examples"))
+                        what="the comparison: fixed-class mIoU, paired differences with bootstrap intervals, "
+                             "per-class IoU, confusion matrices, examples"))
     return stages
 
 
 def _train_seg(name: str, config: str, run: Path, data: str, preset: DemoPreset, steps: int, seed: int,
                after: tuple[str, ...], what: str, depth: str | None = None, extra: tuple[str, ...] = ()) -> Stage:
     h, w = preset.crop
-    argv = ["train-seg", "--config", config, f"data.root={data}", f"train.output_dir={run}",
+    argv = ["train-seg", "--config", str(CONFIGS / config), f"data.root={data}", f"train.output_dir={run}",
             f"train.steps={steps}", f"train.seed={seed}", f"train.batch_size={preset.batch}",
             f"augment.resize={preset.seg_resize}", f"augment.crop=[{h},{w}]",
-            "augment.val_size=[0,0]", f"train.val_every={steps}", f"train.checkpoint_every={steps}"]
+            "augment.val_size=[0,0]", f"train.val_every={steps}", f"train.checkpoint_every={steps}",
+            f"data.val_split={TUNING_SPLIT}"]
     if depth:
         argv.append(f"data.depth_source={depth}")
     return Stage(f"train-{name}", (*argv, *extra), outputs=(run,), after=after, training=True, continues=True,
@@ -161,8 +216,8 @@ def _train_seg(name: str, config: str, run: Path, data: str, preset: DemoPreset,
 
 def _evaluate_seg(name: str, run: Path, data: str, out: Path, depth: str | None) -> Stage:
     argv = ["evaluate-seg", "--checkpoint", str(run / "checkpoints" / "best.pt"), "--data", data, "--split",
-            "val", "--out", str(out), "--save-predictions", "--overwrite"]
+            SCORED_SPLIT, "--out", str(out), "--save-predictions", "--overwrite"]
     if depth:
         argv += ["--depth", depth]
     return Stage(f"evaluate-{name}", tuple(argv), outputs=(out,), after=(f"train-{name}",),
-                 what=f"mIoU of {name} on the validation drives")
+                 what=f"mIoU of {name} on the test drives")

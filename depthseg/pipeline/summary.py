@@ -2,15 +2,24 @@
 
 ``summary.json``::
 
-    {"kind": "depthseg demo", "preset", "seed", "seeds", "world": {drives, frames_per_drive, size, ...},
-     "budget": {stage: steps}, "models": {<model>: {miou, miou_upper, miou_lower, miou_upper_populated,
-     miou_lower_populated, pixel_accuracy, eval_dir, n_runs, std: {...}}},
-     "depth": {<source>: {"lower": {...}, "upper": {...}, "all": {...}}}, "drives": {"train", "val"},
-     "seconds": {<stage>: s, "total": s}}
+    {"kind": "depthseg demo", "preset", "seed", "seeds", "split": "test", "tuning_split": "val",
+     "classes": [train ids], "classes_upper": [...], "classes_lower": [...], "class_names": {id: name},
+     "world": {...}, "budget": {training: steps},
+     "models": {<model>: {"miou", "miou_upper", "miou_lower" (fixed class lists), "miou_benchmark",
+                "miou_upper_benchmark", "miou_lower_benchmark" (a predicted class absent from the gt scores 0),
+                "pixel_accuracy", "excluded" (classes outside the fixed list), "stray" (of those, the ones the
+                model predicted), "iou": {class: IoU}, "eval_dir" (holding pred/<id>.png), "steps" (optimiser
+                steps behind the model, its experts included), "trainings": {run: steps}, "depth", "n_runs",
+                "std": {...}}},
+     "comparisons": [{"a", "b", "metric", "diff", "lo", "hi", ...}],   (a minus b, 95 % bootstrap over drives)
+     "verdicts": [sentence per comparison],
+     "depth": {<source>: {"lower", "upper", "all", "split", "targets"}},   (test drives; val in "depth_val")
+     "drives": {"train", "val", "test"}, "trained_in_sample": [...], "seconds": {<stage>: s, "total": s},
+     "notes": [...]}
 
 Model scores are the comparison's (``report/report.json``): for a seed group the mean over seeds, with the
 standard deviations beside them. Depth scores are SCADC's convention (0 < gt <= 50 m, metres) of
-``evaluate-depth --gt dense`` on the validation drives.
+``evaluate-depth --gt dense`` on the test (and validation) drives.
 """
 
 from __future__ import annotations
@@ -24,14 +33,18 @@ from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_json, atomic_write_text
 
 SUMMARY_SCORES = {  # summary key -> report.json score key
-    "miou": "miou",
+    "miou": "miou_fixed",
+    "miou_upper": "upper_miou_fixed",
+    "miou_lower": "lower_miou_fixed",
+    "miou_benchmark": "miou",
+    "miou_upper_benchmark": "upper_miou",
+    "miou_lower_benchmark": "lower_miou",
     "pixel_accuracy": "pixel_accuracy",
-    "miou_upper": "upper_miou",
-    "miou_lower": "lower_miou",
-    "miou_upper_populated": "upper_miou_populated",
-    "miou_lower_populated": "lower_miou_populated",
 }
 DEPTH_KEYS = ("rmse_m", "mae_m", "abs_rel", "delta1", "completeness", "completeness_delta1")
+#: the thin upper-scene classes the paper's claim is about: their IoU is reported for every model
+THIN_CLASSES = ("pole", "traffic light", "traffic sign", "person", "rider")
+METRIC_TITLES = {"miou": "mIoU", "miou_upper": "upper mIoU", "miou_lower": "lower mIoU"}
 
 
 def _read_json(path: Path) -> dict:
@@ -53,31 +66,60 @@ def _clean(v: Any) -> Any:
     return v
 
 
+def _depth_scores(out: Path, split: str) -> tuple[dict, list]:
+    metrics = _read_json(out / "rgbd" / "eval" / "depth" / f"{split}-dense" / "metrics.json")
+    scores = {s: {region: {k: v[k] for k in DEPTH_KEYS if k in v} for region, v in d["mean"]["scadc"].items()}
+              for s, d in metrics["sources"].items()}
+    return scores, metrics["frame_sets"]["scadc"]
+
+
 def build_summary(out: Path, *, preset: str, seed: int, seeds: tuple[int, ...], world: dict, budget: dict,
-                  seconds: dict[str, float]) -> dict:
-    """``summary.json``'s content from the run's report, evaluations and depth evaluation under ``out``."""
+                  trainings: dict[str, dict[str, int]], seconds: dict[str, float], scadc_targets: str,
+                  split: str = "test", tuning_split: str = "val", notes: list[str] | None = None) -> dict:
+    """``summary.json``'s content from the run's report, evaluations and depth evaluations under ``out``.
+
+    Args:
+        trainings: model (seed-free name) -> {training run: optimiser steps} of the trainings behind it.
+        scadc_targets: what SCADC trained on (its config's ``data.target``).
+    """
+    from depthseg.report.bootstrap import verdict
+
     report = _read_json(out / "report" / "report.json")
+    names = dict(zip(report["class_names"], range(len(report["class_names"]))))
     models = {}
     for name, m in report["models"].items():
         entry = {key: m["scores"][src]["mean"] for key, src in SUMMARY_SCORES.items()}
         entry["std"] = {key: m["scores"][src]["std"] for key, src in SUMMARY_SCORES.items()}
         entry["n_runs"] = len(m["runs"])
+        entry["excluded"] = m.get("excluded")
+        entry["stray"] = m.get("stray")
+        entry["iou"] = {c: m["iou"]["all"][c]["mean"] for c in report["class_names"]}
         entry["eval_dir"] = str(Path(m["folders"][0]).relative_to(out)) if len(m["folders"]) == 1 else \
             [str(Path(f).relative_to(out)) for f in m["folders"]]
         entry["depth"] = m.get("depth")
+        runs = trainings.get(name, {})
+        entry["trainings"] = runs
+        entry["steps"] = sum(runs.values()) if runs else None
         models[name] = entry
-    depth_metrics = _read_json(out / "rgbd" / "eval" / "depth" / "val-dense" / "metrics.json")
-    depth = {s: {region: {k: v[k] for k in DEPTH_KEYS if k in v}
-                 for region, v in d["mean"]["scadc"].items()}
-             for s, d in depth_metrics["sources"].items()}
+    depth, frames = _depth_scores(out, split)
+    depth_val, _ = _depth_scores(out, tuning_split)
+    for source in depth:
+        depth[source]["split"] = split
+        depth[source]["targets"] = scadc_targets if source == "scadc" else None
     rgbd = out / "rgbd"
-    drives = {split: _read_drives(rgbd, split) for split in ("train", "val")}
+    drives = {s: _read_drives(rgbd, s) for s in ("train", tuning_split, split)}
+    comparisons = report.get("comparisons") or []
     return _clean({
-        "kind": "depthseg demo", "preset": preset, "seed": seed, "seeds": list(seeds), "world": world,
-        "budget": budget, "models": models, "baseline": report["baseline"], "depth": depth,
-        "depth_frames": depth_metrics["frame_sets"]["scadc"], "drives": drives,
+        "kind": "depthseg demo", "preset": preset, "seed": seed, "seeds": list(seeds),
+        "split": report.get("split") or split, "tuning_split": tuning_split,
+        "classes": report["classes"], "classes_upper": report["classes_upper"],
+        "classes_lower": report["classes_lower"],
+        "class_names": {str(names[c]): c for c in report["class_names"]},
+        "world": world, "budget": budget, "models": models, "baseline": report["baseline"],
+        "comparisons": comparisons, "verdicts": [verdict(c) for c in comparisons],
+        "depth": depth, "depth_val": depth_val, "depth_frames": frames, "drives": drives,
         "seconds": {**{k: round(v, 1) for k, v in seconds.items()}, "total": round(sum(seconds.values()), 1)},
-        "notes": report.get("notes", []),
+        "notes": [*(notes or []), *report.get("warnings", [])],
     })
 
 
@@ -99,52 +141,100 @@ def _pm(v: float | None, s: float | None, n: int) -> str:
     return _pct(v) if n < 2 or s is None else f"{100 * v:.2f} ± {100 * s:.2f}"
 
 
+def _signed(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:+.2f}"
+
+
+def model_table(summary: dict) -> list[str]:
+    """The segmentation table (markdown lines), fixed-list mIoU first."""
+    lines = ["| model | depth | steps | mIoU | upper mIoU | lower mIoU | mIoU (benchmark) | pixel acc. | stray |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, m in summary["models"].items():
+        n, sd = m["n_runs"], m["std"]
+        lines.append(f"| {name} | {m['depth'] or 'none'} | {m['steps'] or '-'} | {_pm(m['miou'], sd['miou'], n)} | "
+                     f"{_pm(m['miou_upper'], sd['miou_upper'], n)} | {_pm(m['miou_lower'], sd['miou_lower'], n)} | "
+                     f"{_pm(m['miou_benchmark'], sd['miou_benchmark'], n)} | "
+                     f"{_pm(m['pixel_accuracy'], sd['pixel_accuracy'], n)} | "
+                     f"{', '.join(m.get('stray') or []) or '-'} |")
+    return lines
+
+
+def comparison_table(summary: dict) -> list[str]:
+    """Paired differences with their intervals (markdown lines)."""
+    lines = ["| a | b | metric | a - b | 95 % interval |", "|---|---|---|---|---|"]
+    for c in summary["comparisons"]:
+        lines.append(f"| {c['a']} | {c['b']} | {METRIC_TITLES.get(c['metric'], c['metric'])} | {_signed(c['diff'])} | "
+                     f"[{_signed(c['lo'])}, {_signed(c['hi'])}] |")
+    return lines
+
+
+def thin_class_table(summary: dict) -> list[str]:
+    """IoU of the thin classes for every model (markdown lines)."""
+    models = summary["models"]
+    lines = ["| class | " + " | ".join(models) + " |", "|---|" + "---|" * len(models)]
+    for c in THIN_CLASSES:
+        lines.append(f"| {c} | " + " | ".join(_pct(m["iou"].get(c)) for m in models.values()) + " |")
+    return lines
+
+
+def depth_table(summary: dict) -> list[str]:
+    """SCADC against its inputs (markdown lines)."""
+    lines = ["| source | trained on | lower RMSE (m) | upper RMSE (m) | lower δ<1.25 | upper δ<1.25 | "
+             "upper completeness δ<1.25 |", "|---|---|---|---|---|---|---|"]
+
+    def f(v):
+        return "-" if v is None else f"{v:.3f}"
+
+    for s, d in summary["depth"].items():
+        lo, up = d.get("lower", {}), d.get("upper", {})
+        lines.append(f"| {s} | {d.get('targets') or '-'} | {f(lo.get('rmse_m'))} | {f(up.get('rmse_m'))} | "
+                     f"{f(lo.get('delta1'))} | {f(up.get('delta1'))} | {f(up.get('completeness_delta1'))} |")
+    return lines
+
+
 def render_report(summary: dict) -> str:
-    """``report.md``: the demo's figures, read from ``summary`` (itself read from the run)."""
-    w, base = summary["world"], summary["baseline"]
+    """``report.md``: the demo's figures and verdicts, read from ``summary`` (itself read from the run)."""
+    w, split = summary["world"], summary["split"]
+    names = summary["class_names"]
+
+    def listed(ids):
+        return ", ".join(names.get(str(i), str(i)) for i in ids)
+
     lines = [
         "# depthseg demo: does scene-complete depth help segmentation?", "",
         f"Preset `{summary['preset']}`, seed(s) {', '.join(map(str, summary['seeds']))}; synthetic world of "
-        f"{w['drives']} drives x {w['frames_per_drive']} frames at {w['size']} ({w['train_frames']} training and "
-        f"{w['val_frames']} validation frames, split by drive).",
+        f"{w['drives']} drives x {w['frames_per_drive']} frames at {w['size']} ({w['train_frames']} training, "
+        f"{w['val_frames']} validation and {w['test_frames']} test frames, split by drive). Every choice "
+        f"(presets, learning rates, steps) was made on `{summary['tuning_split']}`; every score below is on "
+        f"`{split}`, whose drives no network trained on.",
         "Training budget (optimiser steps): " + ", ".join(f"{k} {v}" for k, v in summary["budget"].items()) + ".",
-        "", "## Segmentation (validation drives)", "",
-        "| model | depth | mIoU | Δ | upper mIoU | Δ | lower mIoU | Δ | upper mIoU (populated) | pixel acc. |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "", "## Verdicts", "",
+        *[f"- {v}" for v in summary["verdicts"]],
+        "", f"Intervals: 95 % paired bootstrap over the {len(summary['drives'][split])} `{split}` drives "
+            "(drives resampled, confusion matrices re-accumulated"
+            + (", seeds resampled in pairs" if len(summary["seeds"]) > 1 else "") + "). "
+            "An interval holding 0 means the two models are not separable on this world.",
+        "", f"## Segmentation (`{split}` drives)", "",
+        *model_table(summary), "",
+        f"mIoU, upper and lower mIoU are means over a fixed class list, the same for every model: the classes with "
+        f"ground-truth pixels in the scored frames ({len(summary['classes'])}: {listed(summary['classes'])}; upper "
+        f"scene {len(summary['classes_upper'])}, lower {len(summary['classes_lower'])}). Benchmark: the Cityscapes "
+        f"convention, where a class predicted but absent from the ground truth scores 0 (stray: such classes). "
+        f"Upper scene: above each column's top lidar return. Steps: optimiser steps behind the model, its experts "
+        f"included.", "",
+        "## Paired differences", "", *comparison_table(summary), "",
+        "## Thin classes (IoU, whole image)", "", *thin_class_table(summary), "",
+        f"## Depth (`{split}` drives, full-frame ground truth, SCADC's metric: 0 < gt <= 50 m)", "",
+        *depth_table(summary), "",
+        f"SCADC trained on `{summary['depth'].get('scadc', {}).get('targets')}` targets"
+        + (" (KITTI's accumulated lidar ground truth: lower scene only; the dense ground truth only scores)"
+           if summary["depth"].get("scadc", {}).get("targets") == "groundtruth" else
+           " (an oracle: full-frame ground truth KITTI does not have)") + ".",
     ]
-    b = summary["models"][base]
-    for name, m in summary["models"].items():
-        n = m["n_runs"]
-
-        def d(key, m=m, name=name):
-            if m[key] is None or b[key] is None or name == base:
-                return "-"
-            return f"{100 * (m[key] - b[key]):+.2f}"
-
-        lines.append(f"| {name} | {m['depth'] or 'none'} | {_pm(m['miou'], m['std']['miou'], n)} | {d('miou')} | "
-                     f"{_pm(m['miou_upper'], m['std']['miou_upper'], n)} | {d('miou_upper')} | "
-                     f"{_pm(m['miou_lower'], m['std']['miou_lower'], n)} | {d('miou_lower')} | "
-                     f"{_pm(m['miou_upper_populated'], m['std']['miou_upper_populated'], n)} | "
-                     f"{_pm(m['pixel_accuracy'], m['std']['pixel_accuracy'], n)} |")
-    lines += ["", f"Δ: difference to `{base}` in points. Upper scene: above each column's top lidar return; "
-              "populated: classes holding at least 1 % of the region's pixels.", ""]
-    if len(summary["seeds"]) < 2:
-        lines += ["One seed: differences of a point or two are within seed noise here; `depthseg demo --full` "
-                  "trains three seeds and reports mean ± std.", ""]
-    lines += ["## Depth (validation drives, full-frame ground truth, SCADC's metric: 0 < gt <= 50 m)", "",
-              "| source | lower RMSE (m) | upper RMSE (m) | lower δ<1.25 | upper δ<1.25 | upper completeness δ<1.25 |",
-              "|---|---|---|---|---|---|"]
-    for s, d in summary["depth"].items():
-        lo, up = d.get("lower", {}), d.get("upper", {})
-
-        def f(v):
-            return "-" if v is None else f"{v:.3f}"
-
-        lines.append(f"| {s} | {f(lo.get('rmse_m'))} | {f(up.get('rmse_m'))} | {f(lo.get('delta1'))} | "
-                     f"{f(up.get('delta1'))} | {f(up.get('completeness_delta1'))} |")
     dr = summary["drives"]
     lines += ["", "## What each network saw", "",
-              f"- Scored (validation) drives: {', '.join(dr['val'])}.",
+              f"- Scored (`{split}`) drives: {', '.join(dr[split])}.",
+              f"- Choices made on the `{summary['tuning_split']}` drives: {', '.join(dr[summary['tuning_split']])}.",
               f"- SCADC and every segmenter trained on the training drives only: {', '.join(dr['train'])}.",
               *[f"- Note: {n}" for n in summary.get("notes", [])],
               "", "## Figures", "",
@@ -161,3 +251,36 @@ def render_report(summary: dict) -> str:
 def write_summary(out: Path, summary: dict) -> None:
     atomic_write_json(out / "summary.json", summary)
     atomic_write_text(out / "report.md", render_report(summary))
+
+
+README_START = "<!-- demo-results:{name}:start -->"
+README_END = "<!-- demo-results:{name}:end -->"
+
+
+def results_block(summary: dict, command: str) -> str:
+    """The README's results section of one demo run: every table generated from its ``summary.json``."""
+    split, seeds = summary["split"], ", ".join(map(str, summary["seeds"]))
+    s = summary["seconds"]
+    return "\n".join([
+        f"Generated from `summary.json` of `{command}` by `tools/readme_results.py` (preset `{summary['preset']}`, "
+        f"seed(s) {seeds}; scores on the `{split}` drives ({len(summary['drives'][split])} drives, "
+        f"{summary['world']['test_frames']} frames); choices made on `{summary['tuning_split']}`; mIoU over the "
+        f"fixed class list of {len(summary['classes'])} classes; {s['total']:.0f} s for all stages).", "",
+        *model_table(summary), "", "Paired differences (95 % bootstrap over the test drives):", "",
+        *comparison_table(summary), "", *[f"- {v}" for v in summary["verdicts"]], "",
+        "Thin classes (IoU):", "", *thin_class_table(summary), "",
+        f"Depth on the `{split}` drives (SCADC's metric):", "", *depth_table(summary),
+    ])
+
+
+def replace_block(text: str, name: str, block: str, source: str = "README.md") -> str:
+    """``text`` with the part between the ``demo-results:<name>`` markers replaced by ``block``.
+
+    Raises:
+        DepthsegError: the markers are missing, or not in order.
+    """
+    start, end = README_START.format(name=name), README_END.format(name=name)
+    i, j = text.find(start), text.find(end)
+    if i < 0 or j < i:
+        raise DepthsegError(f"{source}: no `{start}` ... `{end}` section to fill")
+    return text[:i + len(start)] + "\n" + block + "\n" + text[j:]

@@ -94,12 +94,16 @@ class FusionConfig:
         experts: ``frozen`` (the released protocol: the experts' weights and BatchNorm statistics fixed) or
             ``finetune`` (the published protocol: trained with ``expert_lr_scale`` times the learning rate).
         expert_lr_scale: learning-rate factor of the experts when fine-tuned (0.1).
+        decoder_init: ``none`` (the released code: the fused decoder starts from scratch) or ``rgb`` (a deviation:
+            the decoder starts from the RGB expert's decoder, whose every weight fits SSMA's; only SSMA's skip
+            gates start new), so that the fusion starts near the RGB expert instead of below it.
     """
 
     rgb_checkpoint: str = ""
     depth_checkpoint: str = ""
     experts: Literal["frozen", "finetune"] = "frozen"
     expert_lr_scale: float = 0.1
+    decoder_init: Literal["none", "rgb"] = "none"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -4,7 +4,8 @@
 * Stage 2: SSMA (``model.arch: ssma``), its encoders initialised from the two stage-1 experts through the engine's
   ``init_sources`` (key maps ``encoder.`` -> ``rgb_encoder.`` / ``depth_encoder.``), the fusion and decoder new;
   the experts frozen (weights and BatchNorm statistics) or fine-tuned with ``fusion.expert_lr_scale`` times the
-  learning rate (parameter groups ``experts`` and ``fusion_decoder``).
+  learning rate (parameter groups ``experts`` and ``fusion_decoder``). With ``fusion.decoder_init: rgb`` the decoder
+  starts from the RGB expert's (key map ``decoder.`` -> ``decoder.``; a deviation from the released code).
 
 * Stage 3: SCADC feeding SSMA (``model.arch: scadc_ssma``, :mod:`depthseg.segmentation.joint`), initialised from a
   trained SCADC (key map ``"" -> "scadc."``) and a stage-2 SSMA (``"" -> "ssma."``), trained end to end on the
@@ -34,6 +35,8 @@ from scadc.losses import guide_confidence, scadc_loss
 #: stage-2 key maps: a stage-1 AdapNet++'s encoder into SSMA's two encoders
 RGB_KEY_MAP = {"encoder.": "rgb_encoder."}
 DEPTH_KEY_MAP = {"encoder.": "depth_encoder."}
+#: ``fusion.decoder_init: rgb``: the RGB expert's decoder into SSMA's (every AdapNet++ decoder key fits)
+DECODER_KEY_MAP = {"decoder.": "decoder."}
 
 
 def check_expert(path: str, cfg: SegConfig, modality: str) -> None:
@@ -128,6 +131,8 @@ class SegmentationTask:
             return sources
         if f.rgb_checkpoint:
             sources.append(InitSource(str(Path(f.rgb_checkpoint)), RGB_KEY_MAP))
+            if f.decoder_init == "rgb":
+                sources.append(InitSource(str(Path(f.rgb_checkpoint)), DECODER_KEY_MAP))
         if f.depth_checkpoint:
             sources.append(InitSource(str(Path(f.depth_checkpoint)), DEPTH_KEY_MAP))
         return sources
