@@ -57,6 +57,12 @@ def test_quick_demo_runs_every_stage_writes_its_report_and_a_rerun_skips_everyth
         assert c["lo"] <= c["diff"] <= c["hi"]
     assert len(summary["verdicts"]) == len(summary["comparisons"])
     assert summary["seconds"]["train-scadc"] > 0
+    # the learning curve: the half-budget point and the main run, by total steps, with its plateau verdict
+    curve = summary["curves"]["ssma_scadc"]
+    assert [p["steps"] for p in curve["points"]] == [18, 36]
+    assert curve["points"][-1]["miou"] == models["ssma_scadc"]["miou"]
+    assert curve["plateau"]["gain"] == pytest.approx(curve["points"][1]["miou"] - curve["points"][0]["miou"])
+    assert len(summary["curve_verdicts"]) == 2 and (out / "learning_curve.png").stat().st_size > 1000
     report = (out / "report.md").read_text()
     assert f"| adapnet_rgb | none | {rgb} | {100 * models['adapnet_rgb']['miou']:.2f} |" in report
     assert all(v in report for v in summary["verdicts"])  # the verdicts are the generated sentences
@@ -121,5 +127,6 @@ def test_demo_stages_keep_validation_drives_out_of_training():
             assert (config.data.train_split, config.data.val_split) == ("train", "val")  # choices on val
         if s.argv[0] == "evaluate-seg":
             assert s.argv[s.argv.index("--split") + 1] == "test"  # scores on test
-    # SCADC; per seed: RGB, the matched control, and an expert + SSMA for each source and for the shuffled control
-    assert trainings == 1 + 3 * (2 + 2 * 4)
+    # SCADC; per seed: RGB, the matched control, and an expert + SSMA for each source and for the shuffled control;
+    # the learning curve's three other budgets: RGB, the expert and SSMA
+    assert trainings == 1 + 3 * (2 + 2 * 4) + 3 * 3

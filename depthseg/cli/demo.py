@@ -103,14 +103,35 @@ def run(args: argparse.Namespace) -> int:
              "built yet.",
              "Plateau not measured in this preset: the segmenters' budgets were not shown to be converged "
              "(a learning curve over budgets is needed), so the comparison may be under-trained."]
+    curves = _curves(out, preset)
+    if curves:
+        notes = notes[:1]  # the curves say whether the budget plateaued
     summary = build_summary(out, preset=name, seed=args.seed, seeds=preset.seeds, world=world, budget=budget,
                             trainings=trainings, seconds=seconds, scadc_targets=scadc_targets,
-                            split=SCORED_SPLIT, tuning_split=TUNING_SPLIT, notes=notes)
+                            split=SCORED_SPLIT, tuning_split=TUNING_SPLIT, notes=notes, curves=curves)
     write_summary(out, summary)
     _print_table(summary)
     print(f"\ndemo finished in {time.perf_counter() - t0:.0f} s (all stages: {summary['seconds']['total']:.0f} s): "
           f"{out / 'report.md'}, {out / 'summary.json'}", flush=True)
     return 0
+
+
+def _curves(out: Path, preset) -> dict | None:
+    """The learning curves of a preset that has them (the first seed's runs), with their figure."""
+    from depthseg.pipeline.demo import curve_points, run_name
+    from depthseg.pipeline.summary import build_curves, curve_figure
+
+    if not preset.curve:
+        return None
+    evals, first = out / "eval", preset.seeds[0]
+    main = {"adapnet_rgb": preset.rgb_steps, "ssma_scadc": preset.rgb_steps + preset.depth_steps + preset.ssma_steps}
+    points = {m: [(steps, evals / run_name(m, first, preset.seeds))] for m, steps in main.items()}
+    for _, prefix, steps in curve_points(preset):
+        points["adapnet_rgb"].append((steps["adapnet_rgb"], evals / f"{prefix}adapnet_rgb"))
+        points["ssma_scadc"].append((sum(steps.values()), evals / f"{prefix}ssma_scadc"))
+    curves = build_curves(out, points)
+    curve_figure(curves, out / "learning_curve.png")
+    return curves
 
 
 def _scadc_targets(checkpoint: Path) -> str:

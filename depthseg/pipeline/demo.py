@@ -40,6 +40,8 @@ class DemoPreset:
         controls: the controls trained for every seed: ``adapnet_rgb_matched`` (RGB, the SSMA chain's RGB-path
             steps), ``ssma_shuffled`` (SSMA on SCADC depth of another drive's frame).
         bootstrap: resamples of the paired bootstrap over the scored drives.
+        curve: budget factors of the learning curves (AdapNet++ RGB and SSMA + SCADC, the first seed, every
+            segmenter training's steps times the factor; the factor 1 is the main run); empty = none.
         examples: frames in the report's qualitative grid.
     """
 
@@ -60,6 +62,7 @@ class DemoPreset:
     seeds: tuple[int, ...]
     controls: tuple[str, ...] = ("adapnet_rgb_matched", "ssma_shuffled")
     bootstrap: int = 1000
+    curve: tuple[float, ...] = ()
     examples: int = 4
 
 
@@ -69,9 +72,11 @@ _BUDGET = dict(scadc_steps=300, rgb_steps=600, depth_steps=600, ssma_steps=300, 
 PRESETS = {
     "quick": DemoPreset(drives=8, frames_per_drive=6, size="208x64", semantics_every=1, ratio="4:2:2",
                         scadc_steps=12, rgb_steps=12, depth_steps=12, ssma_steps=12, seg_resize=0.5, crop=(32, 104),
-                        batch=4, scadc_size=(64, 208), sources=("scadc",), seeds=(0,), bootstrap=200, examples=2),
+                        batch=4, scadc_size=(64, 208), sources=("scadc",), seeds=(0,), bootstrap=200, curve=(0.5, 1.0),
+                        examples=2),
     "default": DemoPreset(**_WORLD, **_BUDGET, sources=("scadc",), seeds=(0,)),
-    "full": DemoPreset(**_WORLD, **_BUDGET, sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2)),
+    "full": DemoPreset(**_WORLD, **_BUDGET, sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2),
+                       curve=(0.25, 0.5, 1.0, 2.0)),
 }
 SCORED_SPLIT = "test"
 TUNING_SPLIT = "val"
@@ -97,6 +102,18 @@ def scored_models(preset: DemoPreset) -> list[tuple[str, str | None, dict[str, i
         models.append(("ssma_shuffled", SHUFFLED, {"adapnet_rgb": rgb, "adapnet_shuffled": dep,
                                                    "ssma_shuffled": fus}))
     return models
+
+
+def curve_points(preset: DemoPreset) -> list[tuple[float, str, dict[str, int]]]:
+    """``(factor, run prefix, {training: steps})`` of every learning-curve point other than the main run (factor
+    1): the trainings of AdapNet++ RGB and of the SSMA + SCADC chain with every budget times the factor."""
+    points = []
+    for f in preset.curve:
+        if f == 1.0:
+            continue
+        rgb, dep, fus = (max(1, round(f * n)) for n in (preset.rgb_steps, preset.depth_steps, preset.ssma_steps))
+        points.append((f, f"curve{rgb}_", {"adapnet_rgb": rgb, "adapnet_scadc": dep, "ssma_scadc": fus}))
+    return points
 
 
 def comparison_pairs(preset: DemoPreset) -> list[tuple[str, str]]:
@@ -186,6 +203,24 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
             run = name(model)
             stages.append(_evaluate_seg(run, train / run, d, evals / run, depth=source))
             evaluations.append((run, evals / run))
+    first = preset.seeds[0]
+    for _, prefix, steps in curve_points(preset):
+        rgb_run, expert_run = train / f"{prefix}adapnet_rgb", train / f"{prefix}adapnet_scadc"
+        stages.append(_train_seg(f"{prefix}adapnet_rgb", "adapnet_rgb_synth.yaml", rgb_run, d, preset,
+                                 steps["adapnet_rgb"], first, after=("match-raw",),
+                                 what="learning curve: AdapNet++ on RGB"))
+        stages.append(_train_seg(f"{prefix}adapnet_scadc", "adapnet_depth_synth.yaml", expert_run, d, preset,
+                                 steps["adapnet_scadc"], first, after=("depth-scadc",), depth="scadc",
+                                 what="learning curve: the depth expert on SCADC depth"))
+        stages.append(_train_seg(
+            f"{prefix}ssma_scadc", "ssma_synth.yaml", train / f"{prefix}ssma_scadc", d, preset, steps["ssma_scadc"],
+            first, after=(f"train-{prefix}adapnet_rgb", f"train-{prefix}adapnet_scadc"), depth="scadc",
+            extra=(f"fusion.rgb_checkpoint={rgb_run / 'checkpoints' / 'best.pt'}",
+                   f"fusion.depth_checkpoint={expert_run / 'checkpoints' / 'best.pt'}"),
+            what="learning curve: SSMA, RGB + SCADC depth"))
+        for model, source in (("adapnet_rgb", None), ("ssma_scadc", "scadc")):
+            run = f"{prefix}{model}"
+            stages.append(_evaluate_seg(run, train / run, d, evals / run, depth=source))
     compare = ["compare", "--out", str(out / "report"), "--baseline", "adapnet_rgb", "--examples",
                str(preset.examples), "--bootstrap", str(preset.bootstrap), "--bootstrap-seed", str(seed),
                "--overwrite"]

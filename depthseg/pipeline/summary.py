@@ -75,12 +75,14 @@ def _depth_scores(out: Path, split: str) -> tuple[dict, list]:
 
 def build_summary(out: Path, *, preset: str, seed: int, seeds: tuple[int, ...], world: dict, budget: dict,
                   trainings: dict[str, dict[str, int]], seconds: dict[str, float], scadc_targets: str,
-                  split: str = "test", tuning_split: str = "val", notes: list[str] | None = None) -> dict:
+                  split: str = "test", tuning_split: str = "val", notes: list[str] | None = None,
+                  curves: dict | None = None) -> dict:
     """``summary.json``'s content from the run's report, evaluations and depth evaluations under ``out``.
 
     Args:
         trainings: model (seed-free name) -> {training run: optimiser steps} of the trainings behind it.
         scadc_targets: what SCADC trained on (its config's ``data.target``).
+        curves: :func:`build_curves`' result, when the preset has learning curves.
     """
     from depthseg.report.bootstrap import verdict
 
@@ -117,10 +119,101 @@ def build_summary(out: Path, *, preset: str, seed: int, seeds: tuple[int, ...], 
         "class_names": {str(names[c]): c for c in report["class_names"]},
         "world": world, "budget": budget, "models": models, "baseline": report["baseline"],
         "comparisons": comparisons, "verdicts": [verdict(c) for c in comparisons],
+        "headline": headline(comparisons, models, report["baseline"]),
+        "curves": curves or {}, "curve_verdicts": curve_sentences(curves or {}),
         "depth": depth, "depth_val": depth_val, "depth_frames": frames, "drives": drives,
         "seconds": {**{k: round(v, 1) for k, v in seconds.items()}, "total": round(sum(seconds.values()), 1)},
         "notes": [*(notes or []), *report.get("warnings", [])],
     })
+
+
+PLATEAU_POINTS = 0.01  # a doubling of the steps that gains less than 1 point of mIoU: plateaued
+
+
+def build_curves(out: Path, points: dict[str, list[tuple[int, Path]]]) -> dict:
+    """Learning curves: for each model, ``[{"steps", "miou", "miou_upper", "miou_lower", "eval_dir"}]`` by steps
+    (fixed-list scores of each point's ``evaluate-seg`` folder), and ``plateau``: the mIoU gained by the last
+    doubling of the steps and whether it is below :data:`PLATEAU_POINTS`.
+
+    Args:
+        points: model -> ``[(total optimiser steps, evaluation folder)]``.
+    """
+    curves = {}
+    for model, rows in points.items():
+        curve = []
+        for steps, folder in sorted(rows):
+            m = _read_json(folder / "metrics.json")
+            regions = m.get("regions") or {}
+            curve.append({"steps": steps, "miou": m["miou_fixed"],
+                          "miou_upper": (regions.get("upper") or {}).get("miou_fixed"),
+                          "miou_lower": (regions.get("lower") or {}).get("miou_fixed"),
+                          "eval_dir": str(folder.relative_to(out))})
+        plateau = None
+        if len(curve) >= 2 and curve[-1]["steps"] >= 2 * curve[-2]["steps"] * 0.99:
+            gain = curve[-1]["miou"] - curve[-2]["miou"]
+            plateau = {"from_steps": curve[-2]["steps"], "to_steps": curve[-1]["steps"], "gain": gain,
+                       "plateaued": gain < PLATEAU_POINTS}
+        curves[model] = {"points": curve, "plateau": plateau}
+    return curves
+
+
+def curve_sentences(curves: dict) -> list[str]:
+    """One generated sentence a curve: plateaued or still learning at the last doubling."""
+    out = []
+    for model, c in curves.items():
+        p = c["plateau"]
+        if p is None:
+            continue
+        state = "plateaued" if p["plateaued"] else "still learning: the comparison at the smaller budget is " \
+                                                   "under-trained"
+        out.append(f"`{model}`: {100 * p['gain']:+.2f} mIoU from {p['from_steps']} to {p['to_steps']} optimiser steps "
+                   f"({state}; plateau: less than {100 * PLATEAU_POINTS:.0f} point a doubling).")
+    return out
+
+
+def curve_figure(curves: dict, path: Path) -> Path:
+    """``path``: test mIoU (fixed list) against total optimiser steps, one line a model."""
+    from depthseg.report.figures import plt, save_figure
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for model, c in curves.items():
+        xs = [p["steps"] for p in c["points"]]
+        ax.plot(xs, [100 * p["miou"] for p in c["points"]], marker="o", label=model)
+        ax.plot(xs, [100 * (p["miou_upper"] or 0) for p in c["points"]], marker=".", linestyle="--",
+                label=f"{model} (upper scene)")
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("optimiser steps behind the model (experts included)")
+    ax.set_ylabel("test mIoU, fixed class list (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+#: the models that carry no depth content: SSMA + SCADC must beat the strongest of them for depth to be a result
+CONTROLS = ("adapnet_rgb", "adapnet_rgb_matched", "ssma_shuffled", "ssma_rgb2")
+
+
+def headline(comparisons: list[dict], models: dict, baseline: str, model: str = "ssma_scadc") -> str | None:
+    """The generated headline: ``model`` against the strongest control (the control of highest test mIoU) on
+    mIoU, in the words its interval supports; None when no such comparison exists."""
+    controls = [c for c in CONTROLS if c in models and models[c]["miou"] is not None]
+    if model not in models or not controls:
+        return None
+    strongest = max(controls, key=lambda c: models[c]["miou"])
+    pick = [c for c in comparisons if c["a"] == model and c["b"] == strongest and c["metric"] == "miou"]
+    if not pick:
+        return None
+    c = pick[0]
+    d, lo, hi = (100 * c[k] for k in ("diff", "lo", "hi"))
+    if lo > 0:
+        words = f"SCADC depth adds {d:+.2f} [{lo:+.2f}, {hi:+.2f}] mIoU over the strongest control, `{strongest}`"
+    elif hi < 0:
+        words = (f"SSMA + SCADC depth scores {d:+.2f} [{lo:+.2f}, {hi:+.2f}] mIoU below the strongest control, "
+                 f"`{strongest}`")
+    else:
+        words = (f"SSMA + SCADC depth is not separable from the strongest control, `{strongest}`: "
+                 f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}] mIoU")
+    return words + f" (test drives, 95 % bootstrap interval, {c.get('n_seeds', 1)} seed(s))."
 
 
 def _read_drives(rgbd: Path, split: str) -> list[str]:
@@ -177,6 +270,16 @@ def thin_class_table(summary: dict) -> list[str]:
     return lines
 
 
+def curve_table(summary: dict) -> list[str]:
+    """The learning curves' points (markdown lines)."""
+    lines = ["| model | steps | mIoU | upper mIoU | lower mIoU |", "|---|---|---|---|---|"]
+    for model, c in summary["curves"].items():
+        for p in c["points"]:
+            lines.append(f"| {model} | {p['steps']} | {_pct(p['miou'])} | {_pct(p['miou_upper'])} | "
+                         f"{_pct(p['miou_lower'])} |")
+    return lines
+
+
 def depth_table(summary: dict) -> list[str]:
     """SCADC against its inputs (markdown lines)."""
     lines = ["| source | trained on | lower RMSE (m) | upper RMSE (m) | lower δ<1.25 | upper δ<1.25 | "
@@ -209,7 +312,9 @@ def render_report(summary: dict) -> str:
         f"`{split}`, whose drives no network trained on.",
         "Training budget (optimiser steps): " + ", ".join(f"{k} {v}" for k, v in summary["budget"].items()) + ".",
         "", "## Verdicts", "",
+        *([f"**{summary['headline']}**", ""] if summary.get("headline") else []),
         *[f"- {v}" for v in summary["verdicts"]],
+        *[f"- {v}" for v in summary.get("curve_verdicts", [])],
         "", f"Intervals: 95 % paired bootstrap over the {len(summary['drives'][split])} `{split}` drives "
             "(drives resampled, confusion matrices re-accumulated"
             + (", seeds resampled in pairs" if len(summary["seeds"]) > 1 else "") + "). "
@@ -224,6 +329,8 @@ def render_report(summary: dict) -> str:
         f"included.", "",
         "## Paired differences", "", *comparison_table(summary), "",
         "## Thin classes (IoU, whole image)", "", *thin_class_table(summary), "",
+        *(["## Learning curves", "", *curve_table(summary), "", "![learning curves](learning_curve.png)", ""]
+          if summary.get("curves") else []),
         f"## Depth (`{split}` drives, full-frame ground truth, SCADC's metric: 0 < gt <= 50 m)", "",
         *depth_table(summary), "",
         f"SCADC trained on `{summary['depth'].get('scadc', {}).get('targets')}` targets"
@@ -267,7 +374,11 @@ def results_block(summary: dict, command: str) -> str:
         f"{summary['world']['test_frames']} frames); choices made on `{summary['tuning_split']}`; mIoU over the "
         f"fixed class list of {len(summary['classes'])} classes; {s['total']:.0f} s for all stages).", "",
         *model_table(summary), "", "Paired differences (95 % bootstrap over the test drives):", "",
-        *comparison_table(summary), "", *[f"- {v}" for v in summary["verdicts"]], "",
+        *comparison_table(summary), "",
+        *([f"**{summary['headline']}**", ""] if summary.get("headline") else []),
+        *[f"- {v}" for v in summary["verdicts"]], "",
+        *(["Learning curves:", "", *curve_table(summary), "", *[f"- {v}" for v in summary["curve_verdicts"]], ""]
+          if summary.get("curves") else []),
         "Thin classes (IoU):", "", *thin_class_table(summary), "",
         f"Depth on the `{split}` drives (SCADC's metric):", "", *depth_table(summary),
     ])

@@ -20,7 +20,7 @@ from depthseg.io.atomic import atomic_write_bytes  # noqa: E402
 from depthseg.io.labels import colorize_train_ids  # noqa: E402
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
     def write(f):
         fig.savefig(f, format="png", dpi=100, bbox_inches="tight")
     atomic_write_bytes(path, write)
@@ -51,7 +51,7 @@ def miou_regions_figure(report: dict, path: Path) -> Path:
     _grouped_bars(ax, ["whole image", "upper scene", "lower scene"], series)
     ax.set_ylabel("mIoU %")
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def per_class_figure(report: dict, path: Path) -> Path:
@@ -65,7 +65,7 @@ def per_class_figure(report: dict, path: Path) -> Path:
     ax.set_ylabel("IoU %")
     ax.set_ylim(0, 100)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def delta_figure(report: dict, model: str, path: Path) -> Path:
@@ -80,7 +80,7 @@ def delta_figure(report: dict, model: str, path: Path) -> Path:
     ax.set_ylabel(f"IoU gain over {report['baseline']} (points)")
     ax.set_title(model)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def confusion_figure(confusion: Sequence[Sequence[int]], class_names: Sequence[str], title: str, path: Path) -> Path:
@@ -104,7 +104,7 @@ def confusion_figure(confusion: Sequence[Sequence[int]], class_names: Sequence[s
                 ax.text(j, i, f"{norm[i, j]:.0f}", ha="center", va="center", fontsize=5,
                         color="white" if norm[i, j] > 50 else "black")
     fig.colorbar(im, ax=ax, fraction=0.046, label="% of the class's pixels")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 @dataclass(frozen=True)
@@ -156,4 +156,4 @@ def qualitative_figure(columns: dict[str, list[Panel]], path: Path) -> Path:
                 ax.plot(cols, np.minimum(panel.top_row, H - 1), color="white", linewidth=0.8)
             ax.set_title(f"{fid}: {panel.title}" if i == 0 else panel.title, fontsize=7)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
