@@ -78,6 +78,7 @@ fusion:
   experts: frozen
   expert_lr_scale: 0.1
   decoder_init: none         # rgb: the fused decoder starts from the RGB expert's (a deviation; none as released)
+  second_input: depth        # rgb: the second branch reads the image (two RGB experts, no depth: the control)
 joint:                       # stage 3 (model.arch: scadc_ssma) only
   scadc_checkpoint: ""
   ssma_checkpoint: ""

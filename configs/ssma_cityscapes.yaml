@@ -21,3 +21,4 @@ fusion:
   experts: frozen
   expert_lr_scale: 0.1
   decoder_init: none         # rgb: the fused decoder starts from the RGB expert's (a deviation; none as released)
+  second_input: depth        # rgb: the second branch reads the image (two RGB experts, no depth: the control)

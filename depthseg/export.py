@@ -118,9 +118,10 @@ def _load_weights(model: nn.Module, checkpoint: Mapping[str, Any]) -> None:
                             f"({'; '.join(parts)})")
 
 
-def _out_only(model: nn.Module, inputs: int) -> nn.Module:
+def _out_only(model: nn.Module, inputs: int, twice: bool = False) -> nn.Module:
     """``model`` returning only its ``"out"`` logits (eval mode has no auxiliary outputs), with ``inputs``
-    positional tensor arguments (explicit, so that torch.export maps the dynamic shapes onto them)."""
+    positional tensor arguments (explicit, so that torch.export maps the dynamic shapes onto them); ``twice``: one
+    input passed to a two-input model as both arguments."""
     from torch import nn
 
     class OneInput(nn.Module):
@@ -135,14 +136,30 @@ def _out_only(model: nn.Module, inputs: int) -> nn.Module:
         def forward(self, x, y):
             return self.inner(x, y)["out"]
 
-    return (OneInput if inputs == 1 else TwoInputs)(model).eval()
+    class OneInputTwice(OneInput):
+        def forward(self, x):
+            return self.inner(x, x)["out"]
+
+    return (OneInputTwice if twice else OneInput if inputs == 1 else TwoInputs)(model).eval()
+
+
+def _reads_rgb_twice(config: Mapping[str, Any]) -> bool:
+    """Whether a ``train-seg`` config is an SSMA whose second branch reads the image (``fusion.second_input: rgb``,
+    the RGB-only control)."""
+    fusion = config.get("fusion")
+    return isinstance(fusion, Mapping) and fusion.get("second_input") == "rgb"
 
 
 def ssma_spec(checkpoint: Mapping[str, Any], build: Builder | None = None) -> ExportSpec:
     """SSMA from a training checkpoint: inputs ``rgb [B, C_rgb, H, W]``, ``depth [B, C_depth, H, W]``; output
-    ``out [B, classes, H, W]`` logits."""
-    model = (build or _build_default_ssma)(checkpoint.get("config") or {})
+    ``out [B, classes, H, W]`` logits. An SSMA of two RGB branches (``fusion.second_input: rgb``) has the one input
+    ``rgb``, fed to both branches inside the graph."""
+    config = checkpoint.get("config") or {}
+    model = (build or _build_default_ssma)(config)
     _load_weights(model, checkpoint)
+    if _reads_rgb_twice(config):
+        return ExportSpec(_out_only(model, 1, twice=True), (model.rgb_encoder.body.conv1.in_channels,), ("rgb",),
+                          ("out",), _describe("SSMA of two RGB branches", model))
     channels = (model.rgb_encoder.body.conv1.in_channels, model.depth_encoder.body.conv1.in_channels)
     return ExportSpec(_out_only(model, 2), channels, ("rgb", "depth"), ("out",), _describe("SSMA", model))
 

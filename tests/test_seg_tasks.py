@@ -176,7 +176,7 @@ def test_every_shipped_config_loads():
         cfg = load_config(SegConfig, path, [])
         assert cfg.train.monitor == "val/miou", path.name
         if cfg.model.arch != "scadc_ssma":
-            assert (cfg.model.modality == "rgb") == (cfg.data.depth_source == ""), path.name
+            assert (cfg.modality == "rgb") == (cfg.data.depth_source == ""), path.name
 
 
 def test_stage3_scadc_feeds_ssma_end_to_end(experts):

@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from depthseg.depth.generate import dataset_frames
     from depthseg.errors import DepthsegError
     from depthseg.segmentation.evaluate import MARKER, evaluate_to_folder, format_table
-    from depthseg.segmentation.inference import SavedPredictions, load_segmenter
+    from depthseg.segmentation.inference import SavedPredictions, load_segmenter, no_depth_reason
 
     layout = DatasetLayout(args.data)
     if args.depth is not None and not (layout.root / "depth" / args.depth).is_dir():
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
             raise DepthsegError(f"{args.checkpoint}: the model computes its depth with SCADC from "
                                 f"{', '.join(segmenter.completion_maps.values())}; --depth {depth} would not be used")
         if not segmenter.needs_depth and depth is not None:
-            raise DepthsegError(f"{args.checkpoint}: the model reads RGB only; --depth {depth} would not be used")
+            raise DepthsegError(f"{args.checkpoint}: {no_depth_reason(segmenter)}; --depth {depth} would not be used")
         model["trained_drives"] = training_drives(model)
         predictor = functools.partial(segmenter, depth_source=depth)
     else:

@@ -2,7 +2,8 @@
 
 ``build_model(cfg)`` maps a :class:`~depthseg.segmentation.config.SegConfig` to the ``ssma`` package's builders;
 :func:`model_from_checkpoint` rebuilds a trained model from a ``train-seg`` checkpoint (its ``config`` entry) and
-loads its weights strictly.
+loads its weights strictly. An SSMA of two RGB branches (``fusion.second_input: rgb``) is the same ``ssma.SSMA``
+with a 3-channel second encoder, fed the RGB image twice; :class:`SameInput` makes it a one-input model.
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ from scadc import build_scadc
 
 
 def build_model(cfg: SegConfig) -> nn.Module:
-    """The untrained model of a config: ``ssma.adapnet_pp``, ``ssma.ssma`` or stage 3's
-    :class:`~depthseg.segmentation.joint.SCADCSSMA` (``scadc.build_scadc`` + ``ssma.ssma``)."""
+    """The untrained model of a config: ``ssma.adapnet_pp``, ``ssma.ssma`` (second encoder on 3 channels with
+    ``fusion.second_input: rgb``) or stage 3's :class:`~depthseg.segmentation.joint.SCADCSSMA`
+    (``scadc.build_scadc`` + ``ssma.ssma``)."""
     m = cfg.model
     common = dict(num_classes=m.num_classes, backbone=m.backbone, width=m.width,
                   weights="imagenet" if m.weights == "imagenet" else None, rates=m.rates,
@@ -38,20 +40,20 @@ def build_model(cfg: SegConfig) -> nn.Module:
             return SCADCSSMA(build_scadc(cfg.joint.scadc), ssma.ssma(depth_channels=cfg.depth.channels, **common),
                              cfg.depth)
         if m.arch == "ssma":
-            return ssma.ssma(depth_channels=cfg.depth.channels, **common)
+            return ssma.ssma(depth_channels=3 if cfg.fusion.second_input == "rgb" else cfg.depth.channels, **common)
         return ssma.adapnet_pp(in_channels=3 if m.input == "rgb" else cfg.depth.channels, **common)
     except ssma.WeightsUnavailableError as e:
         raise DepthsegError(f"model.weights=imagenet: {e}") from None
 
 
 def forward(model: nn.Module, cfg: SegConfig, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """Run a model on a batch with the inputs its config says it reads (``rgb``, ``depth`` or both)."""
+    """Run a model on a batch with the inputs its config says it reads (``rgb``, ``depth`` or both; an SSMA with
+    ``fusion.second_input: rgb`` gets ``rgb`` in both branches)."""
     if cfg.model.arch == "scadc_ssma":
         return model(batch["rgb"], batch["stereo"], batch["lidar"], batch["sparse"])
-    modality = cfg.model.modality
-    if modality == "rgbd":
-        return model(batch["rgb"], batch["depth"])
-    return model(batch["rgb"] if modality == "rgb" else batch["depth"])
+    if cfg.model.arch == "ssma":
+        return model(batch["rgb"], batch["rgb"] if cfg.fusion.second_input == "rgb" else batch["depth"])
+    return model(batch["rgb"] if cfg.modality == "rgb" else batch["depth"])
 
 
 def dataset_options(cfg: SegConfig) -> dict[str, Any]:
@@ -63,7 +65,7 @@ def dataset_options(cfg: SegConfig) -> dict[str, Any]:
                 "raw_maps": {"stereo": f"depth/{j.stereo_source}", "lidar": f"depth/{j.lidar_source}",
                              "sparse": "velodyne_raw", "depth_gt": j.depth_target},
                 "optional_maps": ("depth_gt",)}
-    return {"modality": cfg.model.modality, "depth_source": cfg.data.depth_source, "encoding": cfg.depth}
+    return {"modality": cfg.modality, "depth_source": cfg.data.depth_source, "encoding": cfg.depth}
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, Any], SegConfig]:
@@ -103,8 +105,9 @@ class Segmenter:
 
     @property
     def modality(self) -> str:
-        """``rgb``, ``depth`` or ``rgbd`` (stage 3: rgbd, the depth from SCADC inside the model)."""
-        return self.config.model.modality
+        """``rgb``, ``depth`` or ``rgbd`` (stage 3: rgbd, the depth from SCADC inside the model; an SSMA of two
+        RGB branches: rgb)."""
+        return self.config.modality
 
     @property
     def depth_source(self) -> str:
@@ -130,6 +133,18 @@ class Segmenter:
             options["depth_source"] = depth_source
         return SegmentationDataset(root, split, augment=dataclasses.replace(AugmentConfig(), resize=1.0,
                                                                             val_size=(0, 0)), train=False, **options)
+
+
+class SameInput(nn.Module):
+    """A two-input model fed one input in both places: ``SameInput(ssma)(rgb) == ssma(rgb, rgb)``, an SSMA with
+    ``fusion.second_input: rgb`` as a one-input model for the predictors (the wrapped model keeps its keys)."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.model(x, x)
 
 
 def build_from_config(config: Mapping[str, Any]) -> nn.Module:

@@ -1,7 +1,8 @@
 """The segmentation training config (``depthseg train-seg``): frozen dataclasses, one section each.
 
 One class serves every stage: ``model.arch`` picks AdapNet++ (stage 1, on ``model.input`` RGB or depth) or SSMA
-(stage 2, initialised from the two experts of ``fusion``). Every YAML file under ``configs/`` lists every key.
+(stage 2, initialised from the two experts of ``fusion``; ``fusion.second_input: rgb`` makes it the RGB-only
+control of two RGB experts). Every YAML file under ``configs/`` lists every key.
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ class ModelConfig:
     """The ``model:`` section.
 
     Attributes:
-        arch: ``adapnet_pp`` (one modality), ``ssma`` (RGB + depth) or ``scadc_ssma`` (stage 3: SCADC's depth
-            into SSMA, end to end; see the ``joint`` section).
+        arch: ``adapnet_pp`` (one modality), ``ssma`` (RGB + depth, or RGB twice with ``fusion.second_input:
+            rgb``) or ``scadc_ssma`` (stage 3: SCADC's depth into SSMA, end to end; see the ``joint`` section).
         input: what an ``adapnet_pp`` reads: ``rgb`` or ``depth`` (the encoded depth of ``data.depth_source``).
         backbone: ``resnet50`` (the paper's), ``resnet34`` or ``resnet18`` (light CPU presets).
         width: channel multiplier of every layer (1.0 = the paper's).
@@ -49,11 +50,6 @@ class ModelConfig:
     num_classes: int = 19
     init_checkpoint: str = ""
 
-    @property
-    def modality(self) -> str:
-        """``rgb``, ``depth`` or ``rgbd``: what the model reads."""
-        return "rgbd" if self.arch in ("ssma", "scadc_ssma") else self.input
-
 
 @dataclasses.dataclass(frozen=True)
 class DataConfig:
@@ -62,7 +58,8 @@ class DataConfig:
     Attributes:
         root: the dataset folder (``match-raw`` / ``import-cityscapes`` output).
         train_split: split of the training frames. val_split: split validated on during training (empty = none).
-        depth_source: folder under ``depth/`` the depth input comes from (depth and RGB-D models).
+        depth_source: folder under ``depth/`` the depth input comes from (depth and RGB-D models); empty for a
+            model that reads RGB only (an RGB AdapNet++, an SSMA with ``fusion.second_input: rgb``).
     """
 
     root: str = "kitti_rgbd"
@@ -97,6 +94,11 @@ class FusionConfig:
         decoder_init: ``none`` (the released code: the fused decoder starts from scratch) or ``rgb`` (a deviation:
             the decoder starts from the RGB expert's decoder, whose every weight fits SSMA's; only SSMA's skip
             gates start new), so that the fusion starts near the RGB expert instead of below it.
+        second_input: what SSMA's second ("depth") branch reads: ``depth`` (the encoded depth of
+            ``data.depth_source``, the RGB-D model) or ``rgb`` (the RGB image again: the control of the RGB vs RGB-D
+            experiment, whose ``depth_checkpoint`` is a second RGB AdapNet++, e.g. trained with another seed; it
+            measures what SSMA's capacity and the ensembling of two experts give without any depth). With ``rgb``
+            the model reads no depth: ``data.depth_source`` must be empty and the ``depth`` section is unused.
     """
 
     rgb_checkpoint: str = ""
@@ -104,6 +106,7 @@ class FusionConfig:
     experts: Literal["frozen", "finetune"] = "frozen"
     expert_lr_scale: float = 0.1
     decoder_init: Literal["none", "rgb"] = "none"
+    second_input: Literal["depth", "rgb"] = "depth"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,16 +145,32 @@ class SegConfig:
     fusion: FusionConfig = dataclasses.field(default_factory=FusionConfig)
     joint: JointConfig = dataclasses.field(default_factory=JointConfig)
 
+    @property
+    def modality(self) -> str:
+        """``rgb``, ``depth`` or ``rgbd``: what the model reads (``rgb`` for an SSMA of two RGB branches,
+        ``fusion.second_input: rgb``; ``rgbd`` for stage 3, whose depth SCADC computes inside)."""
+        m = self.model
+        if m.arch == "ssma":
+            return "rgb" if self.fusion.second_input == "rgb" else "rgbd"
+        return "rgbd" if m.arch == "scadc_ssma" else m.input
+
     def __post_init__(self) -> None:
         m = self.model
+        if self.fusion.second_input == "rgb":
+            if m.arch != "ssma":
+                raise ConfigError(f"fusion.second_input: only an SSMA (model.arch ssma) has a second branch to "
+                                  f"feed RGB, not {m.arch}")
+            if self.data.depth_source:
+                raise ConfigError(f"data.depth_source: an SSMA with fusion.second_input rgb reads no depth; set it "
+                                  f"empty (data.depth_source=), not {self.data.depth_source!r}")
         if m.arch == "scadc_ssma":
             if not self.depth.differentiable:
                 raise ConfigError(f"depth.name: stage 3 (scadc_ssma) encodes SCADC's depth inside the network and "
                                   f"needs jet or depth, not {self.depth.name}")
             if self.joint.depth_loss_weight < 0:
                 raise ConfigError("joint.depth_loss_weight: must be >= 0")
-        elif m.modality != "rgb" and not self.data.depth_source:
-            raise ConfigError(f"data.depth_source: model {m.arch} ({m.modality}) needs a depth source, e.g. sgbm")
+        elif self.modality != "rgb" and not self.data.depth_source:
+            raise ConfigError(f"data.depth_source: model {m.arch} ({self.modality}) needs a depth source, e.g. sgbm")
         if self.loss.class_weights and len(self.loss.class_weights) != m.num_classes:
             raise ConfigError(f"loss.class_weights: expected {m.num_classes} values or none, "
                               f"got {len(self.loss.class_weights)}")

@@ -18,8 +18,9 @@ tested with hand-made maps; :func:`dataset_frames_for` reads labels and lidar fr
      "per_drive": {drive: {"all": [[int]], "upper": [[int]], "lower": [[int]]}} (the frames' raw drives, or
                   their ids where the dataset records none; "upper"/"lower" only with regions; summed: "confusion"),
      "frames": [ids], "drives": [raw drives of the frames] | null, "predictions": "pred" | null,
-     "model": {"step", "arch", "modality", "backbone", "depth_source" (trained on), "encoding", "resize", "data",
-               "train_split", "trained_drives"} | null (saved predictions)}
+     "model": {"step", "arch", "modality", "second_input" (an SSMA's second branch: depth, or rgb for the RGB-only
+               control of two RGB experts; null otherwise), "backbone", "depth_source" (trained on), "encoding",
+               "resize", "data", "train_split", "trained_drives"} | null (saved predictions)}
 
 ``miou`` is the benchmark convention (a class predicted but absent from the ground truth scores 0), ``miou_fixed``
 the mean over the classes of the ground truth, the same for every model scored on these frames (a region's lists are

@@ -6,7 +6,8 @@ model_from_checkpoint``) and predicts ``[H, W]`` train ids for an RGB image and/
 padded to a multiple of the network's stride, and the logits are cropped back and resized (bilinear) to the
 label's size before the argmax, so scores are always taken at the label's resolution. A stage-3 model (SCADC inside
 the network) reads the dataset's raw SCADC inputs instead of an encoded depth map: the stereo and lidar-completion
-maps and the sparse lidar, resized with nearest resampling.
+maps and the sparse lidar, resized with nearest resampling. An SSMA of two RGB branches (``fusion.second_input: rgb``)
+is an RGB model here: it reads the image alone (in both branches) and no depth.
 
 :class:`SavedPredictions` is the other predictor: PNGs of train ids written earlier (``evaluate-seg --predictions``).
 """
@@ -197,6 +198,13 @@ def _resize_depth(depth: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> tu
     return out, K
 
 
+def no_depth_reason(segmenter: FramePredictor) -> str:
+    """Why a depth input would not be used by ``segmenter`` (the start of ``--depth``'s one-line refusal)."""
+    if segmenter.info.get("second_input") == "rgb":
+        return "the model reads no depth (an SSMA whose second branch reads the image, fusion.second_input rgb)"
+    return "the model reads RGB only"
+
+
 MODALITY_INPUTS = {"rgb": ("rgb",), "depth": ("depth",), "rgbd": ("rgb", "depth")}
 
 
@@ -204,9 +212,10 @@ def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> FramePredicto
     """Rebuild a trained segmenter from a ``train-seg`` checkpoint
     (``depthseg.segmentation.build.model_from_checkpoint``).
 
-    The segmenter reads what the config says (``rgb``, ``depth``, ``rgbd``), with the config's depth encoding and
-    at the config's ``augment.resize`` scale; ``info`` holds what the evaluation records (step, architecture,
-    modality, the trained depth source, the training data and split).
+    The segmenter reads what the config says (``rgb``, ``depth``, ``rgbd``; ``rgb`` for an SSMA with
+    ``fusion.second_input: rgb``), with the config's depth encoding and at the config's ``augment.resize`` scale;
+    ``info`` holds what the evaluation records (step, architecture, modality, an SSMA's ``second_input``, the trained
+    depth source, the training data and split).
 
     Raises:
         DepthsegError: the checkpoint is missing or not a segmentation checkpoint.
@@ -227,9 +236,16 @@ def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> FramePredicto
         completion_maps = {key: raw_maps[key] for key in COMPLETION_MAPS}
     else:
         inputs = MODALITY_INPUTS[built.modality]
-    segmenter = FramePredictor(built.model, modalities=inputs, encoding=built.encoding if "depth" in inputs else None,
+    model = built.model
+    second_input = cfg.fusion.second_input if cfg.model.arch == "ssma" else None
+    if second_input == "rgb":  # the image in both branches: a one-input model
+        from depthseg.segmentation.build import SameInput
+
+        model = SameInput(model)
+    segmenter = FramePredictor(model, modalities=inputs, encoding=built.encoding if "depth" in inputs else None,
                                device=device, scale=cfg.augment.resize, completion_maps=completion_maps)
     segmenter.info = {"step": built.step, "arch": cfg.model.arch, "modality": built.modality,
+                      "second_input": second_input,
                       "backbone": cfg.model.backbone, "depth_source": built.depth_source or None,
                       "completion_inputs": completion_maps,
                       "encoding": segmenter.encoding_name,

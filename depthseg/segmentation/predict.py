@@ -21,7 +21,7 @@ from depthseg.io.images import read_rgb
 from depthseg.io.labels import colorize_train_ids, train_ids_to_label_ids
 from depthseg.io.staging import StagedDir
 from depthseg.segmentation.evaluate import PRED_COLOR_DIR, PRED_DIR
-from depthseg.segmentation.inference import FramePredictor
+from depthseg.segmentation.inference import FramePredictor, no_depth_reason
 
 MARKER = "predict.json"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -78,7 +78,7 @@ def predict_images(segmenter: FramePredictor, images: Sequence[Path], out: str |
     if segmenter.needs_depth and depth_dir is None:
         raise DepthsegError(f"{checkpoint}: the model takes {segmenter.encoding_name} depth; pass --depth DIR")
     if not segmenter.needs_depth and depth_dir is not None:
-        raise DepthsegError(f"{checkpoint}: the model reads RGB only; --depth {depth_dir} would not be used")
+        raise DepthsegError(f"{checkpoint}: {no_depth_reason(segmenter)}; --depth {depth_dir} would not be used")
     if segmenter.needs_depth and segmenter.encoding_name == "hha" and calib is None:
         raise DepthsegError(f"{checkpoint}: the model takes HHA depth, which needs the camera matrix; pass --calib")
     stage = StagedDir(out, overwrite, marker=MARKER, tool="predict")

@@ -6,6 +6,8 @@
   the experts frozen (weights and BatchNorm statistics) or fine-tuned with ``fusion.expert_lr_scale`` times the
   learning rate (parameter groups ``experts`` and ``fusion_decoder``). With ``fusion.decoder_init: rgb`` the decoder
   starts from the RGB expert's (key map ``decoder.`` -> ``decoder.``; a deviation from the released code).
+  With ``fusion.second_input: rgb`` (the RGB-only control) both experts are RGB AdapNet++ models and the second
+  branch reads the RGB image: the same key maps, no depth loaded.
 
 * Stage 3: SCADC feeding SSMA (``model.arch: scadc_ssma``, :mod:`depthseg.segmentation.joint`), initialised from a
   trained SCADC (key map ``"" -> "scadc."``) and a stage-2 SSMA (``"" -> "ssma."``), trained end to end on the
@@ -39,22 +41,29 @@ DEPTH_KEY_MAP = {"encoder.": "depth_encoder."}
 DECODER_KEY_MAP = {"decoder.": "decoder."}
 
 
-def check_expert(path: str, cfg: SegConfig, modality: str) -> None:
-    """Refuse a stage-1 checkpoint that cannot initialise this SSMA's ``modality`` encoder (one line naming why)."""
+def check_expert(path: str, cfg: SegConfig, branch: str) -> None:
+    """Refuse a stage-1 checkpoint that cannot initialise this SSMA's ``branch`` (``rgb`` or ``depth``) encoder
+    (one line naming why). The ``depth`` branch takes a depth AdapNet++ of the same encoding and source, or with
+    ``fusion.second_input: rgb`` an RGB one."""
     _, expert = read_checkpoint(path)
     m, e = cfg.model, expert.model
+    reads = "rgb" if branch == "rgb" else cfg.fusion.second_input
     problems = []
-    if e.arch != "adapnet_pp" or e.input != modality:
-        problems.append(f"it is a {e.arch} on {e.modality}, not an AdapNet++ on {modality}")
+    if e.arch != "adapnet_pp" or e.input != reads:
+        hint = ""
+        if branch == "depth" and e.arch == "adapnet_pp":
+            hint = (" (two RGB experts need fusion.second_input=rgb)" if e.input == "rgb" else
+                    " (with fusion.second_input rgb the second expert is an RGB AdapNet++)")
+        problems.append(f"it is a {e.arch} on {expert.modality}, not an AdapNet++ on {reads}{hint}")
     for key in ("backbone", "width", "rates", "aspp_rates"):
         if getattr(e, key) != getattr(m, key):
             problems.append(f"model.{key} {getattr(e, key)!r} != {getattr(m, key)!r}")
-    if modality == "depth" and expert.depth != cfg.depth:
+    if reads == "depth" and expert.depth != cfg.depth:
         problems.append(f"its depth encoding differs ({expert.depth.describe()} vs {cfg.depth.describe()})")
-    if modality == "depth" and expert.data.depth_source != cfg.data.depth_source:
+    if reads == "depth" and expert.data.depth_source != cfg.data.depth_source:
         problems.append(f"data.depth_source {expert.data.depth_source!r} != {cfg.data.depth_source!r}")
     if problems:
-        raise DepthsegError(f"{path}: cannot initialise the {modality} expert: {'; '.join(problems)}")
+        raise DepthsegError(f"{path}: cannot initialise the {branch} expert: {'; '.join(problems)}")
 
 
 def check_same_model(path: str, cfg: SegConfig) -> None:
@@ -63,7 +72,9 @@ def check_same_model(path: str, cfg: SegConfig) -> None:
     keys = ("arch", "input", "backbone", "width", "rates", "aspp_rates", "num_classes")
     diff = [f"model.{k} {getattr(other.model, k)!r} != {getattr(cfg.model, k)!r}" for k in keys
             if getattr(other.model, k) != getattr(cfg.model, k)]
-    if cfg.model.modality != "rgb" and other.depth.channels != cfg.depth.channels:
+    if cfg.model.arch == "ssma" and other.fusion.second_input != cfg.fusion.second_input:
+        diff.append(f"fusion.second_input {other.fusion.second_input!r} != {cfg.fusion.second_input!r}")
+    elif cfg.modality != "rgb" and other.depth.channels != cfg.depth.channels:
         diff.append(f"depth channels {other.depth.channels} != {cfg.depth.channels}")
     if diff:
         raise DepthsegError(f"{path}: cannot initialise this model (model.init_checkpoint): {'; '.join(diff)}")
@@ -75,6 +86,8 @@ def check_stage2(path: str, cfg: SegConfig) -> None:
     problems = []
     if other.model.arch != "ssma":
         problems.append(f"it is a {other.model.arch}, not an ssma")
+    elif other.fusion.second_input != "depth":
+        problems.append(f"its second branch reads {other.fusion.second_input} (fusion.second_input), not depth")
     for key in ("backbone", "width", "rates", "aspp_rates", "num_classes"):
         if getattr(other.model, key) != getattr(cfg.model, key):
             problems.append(f"model.{key} {getattr(other.model, key)!r} != {getattr(cfg.model, key)!r}")
