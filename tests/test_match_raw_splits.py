@@ -5,6 +5,7 @@ of drives 0001, 0002 and 0003)."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 
@@ -13,7 +14,7 @@ from depthseg.data.layout import DatasetLayout
 from depthseg.errors import DepthsegError
 
 from .synth_fixtures import tiny_world  # noqa: F401
-from .test_match_raw import args_for, build_tree, synthetic_source
+from .test_match_raw import FRAME, _link_frame, args_for, build_tree, synthetic_source
 
 D1, D2, D3 = (f"2011_09_26_drive_000{i}_sync" for i in (1, 2, 3))
 FRAME_OF = {D1: "000001_10", D2: "000003_10", D3: "000005_10"}
@@ -192,12 +193,59 @@ def test_test_split_with_named_drives_dc_frames_and_folds(tree, tmp_path, capsys
     assert main(args_for(tree, out, "--split-by", "frame", "--ratio", "1:1:1")) == 0
     train, val, _ = _split(out)
     assert len(train) == len(val) == len(DatasetLayout(out).read_split("test")) == 1
-    # folds: over the train and val drives only
-    out = tmp_path / "folds"
-    assert main(args_for(tree, out, "--ratio", "1:1:1", "--folds", "2")) == 0
+    # folds: over the train drives only (one here, so no two folds)
+    assert main(args_for(tree, tmp_path / "f2", "--ratio", "1:1:1", "--folds", "2")) == 2
+    assert "--folds 2: only 1 training drive(s) have frames, so at most 1 folds" in capsys.readouterr().err
+
+
+def _add_drives(tree, drives):
+    """Append one matched frame of each of ``drives`` to the tree (mapping lines 13, 14, ...); their ids."""
+    src = tree["source"]
+    sem = tree["semantics"] / "training"
+    lines = tree["mapping"].read_text().splitlines()
+    ids = []
+    for drive in drives:
+        _link_frame(src.drive, tree["raw"] / "2011_09_26" / drive, "0000000005")
+        fid = f"{len(lines):06d}_10"
+        shutil.copyfile(src.drive / "image_02" / "data" / FRAME, sem / "image_2" / f"{fid}.png")
+        shutil.copyfile(src.label, sem / "semantic" / f"{fid}.png")
+        lines.append(f"2011_09_26 {drive} 0000000005")
+        ids.append(fid)
+    tree["mapping"].write_text("\n".join(lines) + "\n")
+    return ids
+
+
+def test_with_a_test_split_the_folds_partition_the_train_drives_only(tree, tmp_path, capsys):
+    from depthseg.completion.data import training_frames
+
+    D4, D6 = "2011_09_26_drive_0004_sync", "2011_09_26_drive_0006_sync"
+    frame_of = {**FRAME_OF, **dict(zip((D4, D6), _add_drives(tree, (D4, D6))))}
+    out = tmp_path / "rgbd"
+    assert main(args_for(tree, out, "--val-drives", D2, "--test-drives", D3, "--folds", "3")) == 0
     layout = DatasetLayout(out)
-    fold_drives = [layout.fold_split_file(k, "val_drives").read_text().split() for k in range(2)]
-    assert sorted(d for f in fold_drives for d in f) == sorted(set(FRAME_OF) - set(layout.read_test_drives()))
-    assert "the folds split the train and val drives only" in capsys.readouterr().out
-    assert main(args_for(tree, tmp_path / "f3", "--ratio", "1:1:1", "--folds", "3")) == 2
-    assert "--folds 3: only 2 drive(s) have frames, so at most 2 folds" in capsys.readouterr().err
+    train = layout.read_split("train")
+    assert train == sorted(frame_of[d] for d in (D1, D4, D6))
+    fold_drives = []
+    for k in range(3):
+        fold_train, fold_val = layout.read_split(f"fold_{k}/train"), layout.read_split(f"fold_{k}/val")
+        drives = layout.fold_split_file(k, "val_drives").read_text().split()
+        assert fold_val == [frame_of[drives[0]]] and fold_train == sorted(set(train) - set(fold_val))
+        assert training_frames(layout, f"fold_{k}/train") == (fold_train, 0)  # no held-out drive in it
+        fold_drives += drives
+    assert sorted(fold_drives) == [D1, D4, D6]  # every training drive in one fold's val; no val or test drive
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["splits"]["folds_over"] == "train" and len(manifest["splits"]["folds"]) == 3
+    printed = capsys.readouterr().out
+    assert "fold_2: train 2, val 1 (1 drives)" in printed and "the folds split the train drives only" in printed
+    # a three-part ratio as well; and without a test split the folds still cover train and val
+    out = tmp_path / "ratio"
+    assert main(args_for(tree, out, "--ratio", "2:1:1", "--folds", "2")) == 0
+    layout = DatasetLayout(out)
+    folds = [layout.read_split(f"fold_{k}/val") for k in range(2)]
+    assert sorted(folds[0] + folds[1]) == layout.read_split("train")
+    assert not set(folds[0] + folds[1]) & set(layout.read_split("val") + layout.read_split("test"))
+    out = tmp_path / "notest"
+    assert main(args_for(tree, out, "--val-drives", D2, "--folds", "5")) == 0
+    layout = DatasetLayout(out)
+    assert sorted(f for k in range(5) for f in layout.read_split(f"fold_{k}/val")) == sorted(frame_of.values())
+    assert json.loads((out / "manifest.json").read_text())["splits"]["folds_over"] == "train+val"

@@ -9,11 +9,16 @@ sources (spec NAME[:ARG][?KEY=VALUE&...]):
   scadc?checkpoint=PATH     SCADC fusion of two sources' maps (train-depth checkpoint, or official=PATH for the
                             released weights; stereo=NAME, lidar=NAME, name=FOLDER); also writes
                             depth/<name>-confidence/ (16-bit PNG, M_lidar = value / 65535)
+  shuffle:FOLDER            FOLDER's maps, each frame given another drive's of its split (a control; seed=N)
+  pick:A,B,...              each frame's map from the first of the folders A, B, ... that holds one (cross-fitted
+                            depth; name=FOLDER, default pick-A-B-...; picked.json records the folder of each frame)
 
 example:
   depthseg depth --data kitti_rgbd --source sgbm --workers 2
   depthseg depth --data kitti_rgbd --source 'external:psmnet_out?kind=disparity' --name psmnet
   depthseg depth --data kitti_dc --source sgbm --shard $SLURM_ARRAY_TASK_ID/8   # task 1..8 of a job array
+  depthseg depth --data D --split fold_0/val --source 'scadc?checkpoint=F0/checkpoints/last.pt&name=scadc-fold0'
+  depthseg depth --data D --source 'pick:scadc-fold0,scadc-fold1,scadc' --name scadc-xfit
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from depthseg.data.layout import SPLITS, DatasetLayout
+from depthseg.data.layout import DatasetLayout, check_split_name
 from depthseg.data.splits import parse_shard, shard_frames
 from depthseg.depth.generate import dataset_frames, write_depth_maps
 from depthseg.depth.registry import build_source
@@ -29,16 +34,19 @@ from depthseg.depth.source import SourceSpec, check_folder_name
 from depthseg.errors import DepthsegError
 from depthseg.parallel import check_workers
 
-HELP = "compute depth maps of a source (sgbm, ipbasic, external:DIR) for a dataset"
+NAMED = ("external", "scadc", "pick")  # the sources that take name=FOLDER, so --name
+HELP = "compute depth maps of a source (sgbm, ipbasic, external:DIR, scadc, shuffle:FOLDER, pick:A,B) for a dataset"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder written by match-raw")
     p.add_argument("--source", required=True, help="source spec, e.g. sgbm, 'sgbm?mode=hh', external:DIR")
     p.add_argument("--name", default=None,
-                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-' (external and scadc sources "
-                        "only; default external-<dirname>, scadc)")
-    p.add_argument("--split", choices=("all", *SPLITS), default="all", help="frames to process (default all)")
+                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-' (external, scadc and pick "
+                        "sources only; default external-<dirname>, scadc, pick-A-B-...)")
+    p.add_argument("--split", default="all",
+                   help="frames to process: all (default), train, val, test, or a fold's fold_<k>/train or "
+                        "fold_<k>/val (match-raw --folds)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--shard", default=None, metavar="K/N",
                    help="process shard K of N (1 <= K <= N) of the frames, e.g. one task of a job array: every N-th "
@@ -48,12 +56,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_workers(args.workers)
+    if args.split != "all":
+        check_split_name(args.split)
     spec = args.source
     if args.name is not None:
         check_folder_name(args.name)
         parsed = SourceSpec.parse(spec)
-        if parsed.name not in ("external", "scadc"):
-            raise DepthsegError(f"--name applies to external and scadc sources only (got {parsed.name!r})")
+        if parsed.name not in NAMED:
+            raise DepthsegError(f"--name applies to {', '.join(NAMED)} sources only (got {parsed.name!r})")
         spec = f"{spec}{'&' if '?' in spec else '?'}name={args.name}"
     source = build_source(spec)
     layout = DatasetLayout(args.data)

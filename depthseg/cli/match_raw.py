@@ -39,8 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--test-drives", default=None, metavar="LIST",
                    help="exactly these drives form a test split (as --val-drives; with --ratio TRAIN:VAL)")
     p.add_argument("--folds", type=int, default=0, metavar="K",
-                   help="also write K drive-grouped folds to splits/fold_<k>/{train,val}.txt (k = 0..K-1), over the "
-                        "train and val drives only (never the test drives)")
+                   help="also write K drive-grouped folds to splits/fold_<k>/{train,val}.txt (k = 0..K-1): with a "
+                        "test split over the train drives only (cross-fitting: fold_<k>/train never holds fold k's, "
+                        "val or test drives), else over the train and val drives")
     p.add_argument("--depth-annotated", type=Path, default=None,
                    help="KITTI Depth Completion data_depth_annotated folder: copy its ground truth when present")
     p.add_argument("--dense-depth", type=Path, default=None,

@@ -15,8 +15,9 @@
     OUT/splits/test.txt             frame ids of the test split (``match-raw --ratio TRAIN:VAL:TEST``), when asked
     OUT/splits/val_drives.txt       the held-out drives (val and test), one a line (keep them out of depth training)
     OUT/splits/test_drives.txt      the drives of the test frames, one a line, when there is a test split
-    OUT/splits/fold_<k>/{train,val,val_drives}.txt  drive-grouped k-fold splits of the train and val drives
-                                    (``--folds K``)
+    OUT/splits/fold_<k>/{train,val,val_drives}.txt  drive-grouped k-fold splits (``--folds K``): of the train
+                                    drives when there is a test split, else of the train and val drives; read
+                                    as the splits ``fold_<k>/train`` and ``fold_<k>/val``
     OUT/manifest.json               every frame with its provenance, checks and outcome
 
 ``<id>`` is the KITTI Semantics name, e.g. ``000002_10`` (``match-raw``), or ``<drive>_<frame>``, e.g.
@@ -27,6 +28,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +36,19 @@ from depthseg.data.calib import FrameCalib
 from depthseg.errors import DepthsegError
 
 SPLITS = ("train", "val", "test")  # test is optional: only match-raw --ratio TRAIN:VAL:TEST writes it
+FOLD_SPLIT = re.compile(r"fold_\d+/(train|val)")  # the splits of match-raw --folds K
+
+
+def check_split_name(name: str, flag: str = "--split") -> str:
+    """``name`` if it names a split a dataset can have: ``train``, ``val``, ``test`` or ``fold_<k>/train``,
+    ``fold_<k>/val`` (``--folds``).
+
+    Raises:
+        DepthsegError: any other name.
+    """
+    if name in SPLITS or FOLD_SPLIT.fullmatch(name):
+        return name
+    raise DepthsegError(f"{flag} {name!r}: expected {', '.join(SPLITS)}, fold_<k>/train or fold_<k>/val")
 
 # The optional ground truth folders and the flag that fills each (match-raw, import-dc and add-gt take the same).
 GROUND_TRUTH_FLAGS = {"groundtruth": ("--depth-annotated", "data_depth_annotated"),
@@ -138,8 +153,12 @@ class DatasetLayout:
         """
         path = self.split_file(split)
         if not path.is_file():
-            hint = "match-raw --ratio TRAIN:VAL:TEST writes one" if split == "test" else \
-                f"is {self.root} a match-raw output?"
+            if split == "test":
+                hint = "match-raw --ratio TRAIN:VAL:TEST writes one"
+            elif FOLD_SPLIT.fullmatch(split):
+                hint = "match-raw --folds K writes fold_0 .. fold_<K-1>"
+            else:
+                hint = f"is {self.root} a match-raw output?"
             raise DepthsegError(f"{path}: split file not found ({hint})")
         ids = _read_lines(path)
         if not ids:

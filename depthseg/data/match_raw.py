@@ -379,12 +379,26 @@ def _write_ids(path: Path, ids: Iterable[str]) -> None:
     atomic_write_text(path, "".join(f"{i}\n" for i in ids))
 
 
+def fold_groups(records: list[FrameRecord], train: Sequence[str], test: Sequence[str]) -> dict[str, list[str]]:
+    """The frames ``--folds`` partitions, by drive: drive name -> its sorted frame ids.
+
+    With a test split these are the training frames only: ``fold_<k>/val`` is then the training frames of fold k's
+    drives and ``fold_<k>/train`` the other training frames, so a depth network trained on ``fold_<k>/train``
+    has seen neither fold k's drives nor a val or test drive, and can give fold k's frames out-of-fold depth
+    (cross-fitting). Without one, every frame (train and val) as before.
+    """
+    groups = _drive_groups(records)
+    if not test:
+        return groups
+    kept = set(train)
+    return {d: sorted(f for f in ids if f in kept) for d, ids in groups.items() if any(f in kept for f in ids)}
+
+
 def write_splits(layout: DatasetLayout, records: list[FrameRecord], train: list[str], val: list[str],
                  opts: MatchOptions, test: Sequence[str] = ()) -> dict[str, Any]:
     """``splits/{train,val}.txt``, ``splits/val_drives.txt`` (every held-out drive: those with a val or a test
     frame), with a test split ``splits/test.txt`` and ``splits/test_drives.txt``, and, with ``--folds K``,
-    ``splits/fold_<k>/{train,val,val_drives}.txt`` (folds over the train and val drives only); returns the
-    manifest's split entry."""
+    ``splits/fold_<k>/{train,val,val_drives}.txt`` (:func:`fold_groups`); returns the manifest's split entry."""
     _write_ids(layout.split_file("train"), train)
     _write_ids(layout.split_file("val"), val)
     drive_of = {r.id: r.raw["drive"] for r in records if r.outcome == MATCHED}
@@ -399,8 +413,9 @@ def write_splits(layout: DatasetLayout, records: list[FrameRecord], train: list[
     if opts.split_by == "dc":
         entry["dc_val_drives"] = dc_val_drives(opts.depth_annotated)
     if opts.folds:
-        groups = {d: ids for d, ids in _drive_groups(records).items() if d not in test_drives}
-        folds = drive_folds(groups, opts.folds, opts.seed)
+        groups = fold_groups(records, train, test)
+        folds = drive_folds(groups, opts.folds, opts.seed, what="training drive(s)" if test else "drive(s)")
+        entry["folds_over"] = "train" if test else "train+val"
         entry["folds"] = []
         for k, drives in enumerate(folds):
             fold_train, fold_val = split_with_val_drives(groups, drives)
@@ -509,8 +524,9 @@ def format_summary(manifest: dict[str, Any], max_problems: int = 20) -> str:
                      f"depth network's training data): {', '.join(splits['val_drives'])}")
     for k, fold in enumerate(splits.get("folds", [])):
         lines.append(f"  fold_{k}: train {fold['train']}, val {fold['val']} ({len(fold['val_drives'])} drives)")
-    if splits.get("folds") and splits.get("test_drives"):
-        lines.append("  the folds split the train and val drives only; the test drives are in none")
+    if splits.get("folds") and splits.get("folds_over") == "train":
+        lines.append("  the folds split the train drives only (each fold's train never holds its val drives, nor a "
+                     "val or test drive)")
     if not s["val"]:
         drives = {f["raw"]["drive"] for f in manifest["frames"] if f["outcome"] == MATCHED}
         if opts["ratio"].split(":")[1] == "0":

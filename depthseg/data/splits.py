@@ -274,9 +274,15 @@ def split_preferring(
     return _sides(groups, first)
 
 
-def drive_folds(groups: Mapping[str, Sequence[str]], k: int, seed: int) -> list[list[str]]:
+def drive_folds(groups: Mapping[str, Sequence[str]], k: int, seed: int, what: str = "drive(s)") -> list[list[str]]:
     """``k`` drive-grouped folds of about equal frame counts (as scikit-learn's ``GroupKFold``: the largest drive
     first, each to the fold with the fewest frames so far; ``seed`` orders drives of equal size).
+
+    Args:
+        groups: drive name -> its frame ids (the frames the folds partition).
+        k: how many folds.
+        seed: orders drives of equal size.
+        what: what the drives are, for the error message (``"training drive(s)"``).
 
     Returns:
         for each fold, its sorted drives; every drive is in exactly one fold.
@@ -287,7 +293,7 @@ def drive_folds(groups: Mapping[str, Sequence[str]], k: int, seed: int) -> list[
     if k < 2:
         raise DepthsegError(f"--folds {k}: needs at least 2 folds")
     if k > len(groups):
-        raise DepthsegError(f"--folds {k}: only {len(groups)} drive(s) have frames, so at most {len(groups)} folds")
+        raise DepthsegError(f"--folds {k}: only {len(groups)} {what} have frames, so at most {len(groups)} folds")
     order = sorted(_seeded_order(groups, seed), key=lambda d: -len(groups[d]))  # stable: seed breaks ties
     folds: list[list[str]] = [[] for _ in range(k)]
     counts = [0] * k

@@ -152,7 +152,8 @@ def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequ
     Frames whose map exists are skipped unless ``overwrite``. Before any work, every map the source
     ``requires`` is checked, so a missing input stops the run at once with its file name; then the folder's
     ``source.json`` is checked and written (:func:`prepare_folder`): with ``overwrite``, maps of other settings
-    are removed from the folder, those of every frame, not only of ``frame_ids``.
+    are removed from the folder, those of every frame, not only of ``frame_ids``; then the source's
+    :meth:`~depthseg.depth.source.DepthSource.plan` sees the frames to compute.
 
     Args:
         layout: the dataset.
@@ -178,9 +179,10 @@ def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequ
     fresh = not folder.exists()
     prepare_folder(folder, source, overwrite, sharded=sharded)
     todo = [f for f in frame_ids if overwrite or not layout.depth(source.name, f).is_file()]
-    bar = tqdm(_run(layout.root, source, todo, workers), total=len(todo), desc=f"depth {source.name}",
-               unit="frame", disable=None if progress else True)
     try:
+        source.plan(layout, todo)
+        bar = tqdm(_run(layout.root, source, todo, workers), total=len(todo), desc=f"depth {source.name}",
+                   unit="frame", disable=None if progress else True)
         for _ in bar:
             pass
     except BaseException:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from depthseg.depth.external import ExternalSource
 from depthseg.depth.ipbasic_source import IPBasicSource
+from depthseg.depth.picked import PickSource
 from depthseg.depth.scadc_source import ScadcSource
 from depthseg.depth.shuffled import ShuffledSource
 from depthseg.depth.source import DepthSource, SourceSpec
@@ -25,7 +26,7 @@ def register(cls: type[DepthSource]) -> type[DepthSource]:
     return cls
 
 
-for _cls in (SGBMSource, IPBasicSource, ExternalSource, ScadcSource, ShuffledSource):
+for _cls in (SGBMSource, IPBasicSource, ExternalSource, ScadcSource, ShuffledSource, PickSource):
     register(_cls)
 
 
@@ -38,5 +39,5 @@ def build_source(spec: str) -> DepthSource:
     parsed = SourceSpec.parse(spec)
     if parsed.name not in SOURCES:
         raise DepthsegError(f"unknown depth source {parsed.name!r}; valid: {', '.join(sorted(SOURCES))} "
-                            f"(external as external:DIR, shuffle as shuffle:FOLDER)")
+                            f"(external as external:DIR, shuffle as shuffle:FOLDER, pick as pick:FOLDER,FOLDER)")
     return SOURCES[parsed.name].from_spec(parsed)

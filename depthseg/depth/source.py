@@ -10,14 +10,16 @@ e.g. ``sgbm``, ``sgbm?mode=hh``, ``ipbasic?method=multiscale``, ``external:/maps
 
 Sources that build on other sources (SCADC fuses a stereo map with a lidar-completion map) list the output
 folders they read in :attr:`DepthSource.requires`; :func:`depthseg.depth.generate.write_depth_maps` checks that
-``OUT/depth/<name>/<id>.png`` exists for each of them and loads them into :attr:`Frame.inputs`.
+``OUT/depth/<name>/<id>.png`` exists for each of them and loads them into :attr:`Frame.inputs`. A source that
+reads some folders for some frames only (``pick``) requires none and checks them itself in :meth:`DepthSource.bind`
+and :meth:`DepthSource.plan`.
 """
 
 from __future__ import annotations
 
 import re
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
@@ -159,6 +161,13 @@ class DepthSource(ABC):
     def bind(self, layout: Any) -> None:
         """Read what the source needs of the whole dataset before the first frame (the shuffle control: its
         splits and drives); called by :func:`depthseg.depth.generate.write_depth_maps`. Nothing by default."""
+        return None
+
+    def plan(self, layout: Any, frame_ids: Sequence[str]) -> None:
+        """Check what the frames about to be computed need, and record it, before the first of them (``pick``:
+        that one of its folders holds each frame's map, and which); called by
+        :func:`depthseg.depth.generate.write_depth_maps` in its own process after the folder's ``source.json`` is
+        in place, with the frames whose maps it will write. Nothing by default."""
         return None
 
     def write_extras(self, layout: Any, frame_id: str) -> None:
