@@ -40,7 +40,7 @@ def test_quick_demo_runs_every_stage_writes_its_report_and_a_rerun_skips_everyth
     summary = json.loads((out / "summary.json").read_text())
     assert summary["split"] == "test" and summary["tuning_split"] == "val"
     assert set(summary["models"]) == {"adapnet_rgb", "adapnet_rgb_matched", "adapnet_scadc", "ssma_scadc",
-                                      "ssma_shuffled"}
+                                      "ssma_shuffled", "ssma_rgb2"}
     assert set(summary["depth"]) == {"sgbm", "ipbasic", "scadc"}
     assert summary["depth"]["scadc"]["targets"] == "groundtruth" and summary["depth"]["scadc"]["split"] == "test"
     models = summary["models"]
@@ -50,7 +50,7 @@ def test_quick_demo_runs_every_stage_writes_its_report_and_a_rerun_skips_everyth
     for model in models.values():
         assert 0.0 <= model["miou"] <= 1.0 and model["eval_dir"].startswith("eval/")
     pairs = {(c["a"], c["b"], c["metric"]) for c in summary["comparisons"]}
-    for other in ("adapnet_rgb", "adapnet_rgb_matched", "ssma_shuffled"):
+    for other in ("adapnet_rgb", "adapnet_rgb_matched", "ssma_shuffled", "ssma_rgb2"):
         for metric in ("miou", "miou_upper"):
             assert ("ssma_scadc", other, metric) in pairs
     for c in summary["comparisons"]:
@@ -67,8 +67,19 @@ def test_quick_demo_runs_every_stage_writes_its_report_and_a_rerun_skips_everyth
     assert f"| adapnet_rgb | none | {rgb} | {100 * models['adapnet_rgb']['miou']:.2f} |" in report
     assert all(v in report for v in summary["verdicts"])  # the verdicts are the generated sentences
 
-    # the scored drives are in no network's training data, nor in SCADC's
+    # cross-fitted SCADC depth: every training frame's map from the SCADC that never saw its drive
+    from depthseg.depth.picked import read_picked
+
     layout = DatasetLayout(out / "rgbd")
+    picked = read_picked(layout, "scadc-xfit")
+    for k in range(2):
+        for fid in layout.read_split(f"fold_{k}/val"):
+            assert picked[fid] == f"scadc-fold{k}"
+    assert all(picked[fid] == "scadc" for fid in layout.read_split("test"))
+    assert models["ssma_scadc"]["depth"] == "scadc-xfit" and models["ssma_shuffled"]["depth"] == "shuffle-scadc-xfit"
+    assert models["ssma_rgb2"]["depth"] is None
+
+    # the scored drives are in no network's training data, nor in SCADC's
     test_drives = set(summary["drives"]["test"])
     assert test_drives and not test_drives & (set(summary["drives"]["train"]) | set(summary["drives"]["val"]))
     assert test_drives <= set(layout.read_val_drives())  # held out of any depth network's training
@@ -124,9 +135,12 @@ def test_demo_stages_keep_validation_drives_out_of_training():
             overrides = [a for a in s.argv[3:] if "=" in a and "?" not in a]
             config = load_config(SegConfig if s.argv[0] == "train-seg" else ScadcTrainConfig, s.argv[2], overrides)
             assert str(config.train.output_dir) == f"/x/train/{s.name[len('train-'):]}"
-            assert (config.data.train_split, config.data.val_split) == ("train", "val")  # choices on val
+            fold = s.name.startswith("train-scadc-fold")  # cross-fitting: the training drives outside a fold
+            assert config.data.train_split == (f"fold_{s.name[-1]}/train" if fold else "train")
+            assert config.data.val_split == "val"  # choices on val
         if s.argv[0] == "evaluate-seg":
             assert s.argv[s.argv.index("--split") + 1] == "test"  # scores on test
-    # SCADC; per seed: RGB, the matched control, and an expert + SSMA for each source and for the shuffled control;
-    # the learning curve's three other budgets: RGB, the expert and SSMA
-    assert trainings == 1 + 3 * (2 + 2 * 4) + 3 * 3
+    # SCADC and its two cross-fitting folds; per seed: RGB, the matched control, an expert + SSMA for each source and
+    # for the shuffled control, the second RGB expert and SSMA of ssma_rgb2; the learning curve's three other budgets
+    assert trainings == 3 + 3 * (2 + 2 * 4 + 2) + 3 * 3
+    assert "depth-scadc-xfit" in names and "train-ssma_rgb2@1" in names

@@ -98,11 +98,15 @@ def run(args: argparse.Namespace) -> int:
               "ssma fusion": preset.ssma_steps, "adapnet_rgb_matched": preset.rgb_steps + preset.ssma_steps}
     trainings = {model: runs for model, _, runs in scored_models(preset)}
     scadc_targets = _scadc_targets(out / "train" / "scadc" / "checkpoints" / "last.pt")
-    notes = ["SCADC depth of the training frames is in-sample (SCADC trained on those frames); the scored frames' "
-             "is not (their drives are held out of SCADC's training). Cross-fitted depth by drive folds is not "
-             "built yet.",
-             "Plateau not measured in this preset: the segmenters' budgets were not shown to be converged "
-             "(a learning curve over budgets is needed), so the comparison may be under-trained."]
+    if preset.crossfit:
+        notes = [f"SCADC depth is cross-fitted: each training frame's depth comes from a SCADC trained without its "
+                 f"drive ({preset.crossfit} drive folds of the training drives); val and test frames' from the "
+                 f"SCADC of all training drives."]
+    else:
+        notes = ["SCADC depth of the training frames is in-sample (SCADC trained on those frames); the scored "
+                 "frames' is not (their drives are held out of SCADC's training). `--full` cross-fits it."]
+    notes.append("Plateau not measured in this preset: the segmenters' budgets were not shown to be converged "
+                 "(`--full` runs the learning curves), so the comparison may be under-trained.")
     curves = _curves(out, preset)
     if curves:
         notes = notes[:1]  # the curves say whether the budget plateaued
