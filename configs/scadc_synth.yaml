@@ -1,6 +1,7 @@
 # SCADC CPU preset for the synthetic world (depthseg train-depth): learns in a few minutes on 2 cores.
 # Deviations from the released network and recipe, each measured in the README's SCADC section: residual heads
-# (start at the fused input D_f), a one-channel sigmoid confidence with the sparsity normaliser, masked Lc weighted 100,
+# (start at the fused input D_f), a one-channel sigmoid confidence with the sparsity normaliser, Lc over all pixels (the
+# paper's form; the release masks it) weighted 100,
 # SGBM's holes filled from the lidar map, targets beyond 80 m unscored, gradient norm clipped at 100, poly schedule.
 train:
   steps: 300
@@ -46,7 +47,8 @@ model:
   confidence_prior: 0.5
   residual_heads: true
   guide_sigma: 0.85
-  confidence_loss: masked    # released: Lc where M_g > 0 (over all pixels, as the paper, it pulls M_lidar to 0 between lidar rows)
+  confidence_loss: all       # the paper's Lc over every pixel: M_g = 0 above the lidar line routes stereo there (the
+                             # only signal up there when the targets are lidar ground truth); masked = released
   confidence_loss_weight: 100.0   # Lc (values in [0, 1]) against depth terms in m^2
   fill_holes: true          # SGBM has holes: they take the lidar map's value (not 0 m)
 data:
