@@ -55,7 +55,7 @@ def main() -> int:
     if not record.is_file() or not (args.demo / "summary.json").is_file():
         print(f"bench_demo_budget: no finished demo in {args.demo} (run `make demo`): skipped")
         return 0
-    stages = {argv[1]: argv[1:] for argv in json.loads(record.read_text())["stages"]}
+    commands = [argv[1:] for argv in json.loads(record.read_text())["stages"]]
     rows = []
     for name in json.loads((args.demo / "summary.json").read_text())["seconds"]:
         if name == "total":
@@ -64,7 +64,7 @@ def main() -> int:
         if not rec.is_file():
             continue
         seconds = float(json.loads(rec.read_text())["seconds"])
-        argv = next((a for a in stages.values() if f"train.output_dir={args.demo / 'train' / name[6:]}" in a), [])
+        argv = next((a for a in commands if f"train.output_dir={args.demo / 'train' / name[6:]}" in a), [])
         steps = steps_of(argv) if name.startswith("train-") else None
         rate = engine_rate(args.demo / "train" / name[6:]) if steps else None
         rows.append((name, group_of(name), seconds, steps, rate))

@@ -105,6 +105,15 @@ def test_quick_demo_runs_every_stage_writes_its_report_and_a_rerun_skips_everyth
     printed = capsys.readouterr().out
     assert printed.count("done earlier") == n_stages and "running depthseg" not in printed
 
+    # --report-only writes the same summary again from the finished outputs, running nothing
+    (out / "summary.json").unlink()
+    assert main([*args, "--report-only"]) == 0
+    assert "running depthseg" not in capsys.readouterr().out
+    assert json.loads((out / "summary.json").read_text()) == summary
+    (out / "stages" / "compare.json").unlink()
+    assert main([*args, "--report-only"]) == 2
+    assert "--report-only needs a finished demo of these settings; not done: compare" in capsys.readouterr().err
+
 
 def test_demo_never_uses_or_replaces_a_folder_it_did_not_write(tmp_path, capsys):
     other = tmp_path / "mine"

@@ -40,6 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the world, the split and the trainings (default 0)")
     p.add_argument("--workers", type=int, default=2, help="worker processes for the heavy steps (default 2)")
     p.add_argument("--overwrite", action="store_true", help="start again: replace an existing demo folder")
+    p.add_argument("--report-only", action="store_true",
+                   help="run no stage: write summary.json and report.md again from a finished demo's outputs "
+                        "(every stage must be done; e.g. after an update of the report's code)")
 
 
 def _preset(args: argparse.Namespace):
@@ -71,14 +74,26 @@ def _prepare(out: Path, overwrite: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     from depthseg.pipeline.demo import demo_stages
     from depthseg.pipeline.stages import Pipeline
-    from depthseg.pipeline.summary import build_summary, write_summary
 
     if args.workers < 1:
         raise DepthsegError(f"--workers must be at least 1, got {args.workers}")
     name, preset = _preset(args)
     out: Path = args.out
-    _prepare(out, args.overwrite)
+    if args.report_only and args.overwrite:
+        raise DepthsegError("--report-only rewrites the report of a finished demo; it does not combine with "
+                            "--overwrite")
+    if not args.report_only:
+        _prepare(out, args.overwrite)
     stages = demo_stages(out, preset, args.seed, args.workers)
+    if args.report_only:
+        pipeline = Pipeline(stages, out / "stages", "demo")
+        missing = [s.name for s in stages if (pipeline.record(s) or {}).get("status") != "done"]
+        if not (out / MARKER).is_file() or missing:
+            raise DepthsegError(f"{out}: --report-only needs a finished demo of these settings; not done: "
+                                f"{', '.join(missing) or 'the whole demo (no demo.json)'}")
+        _summarise(out, name, preset, args.seed, pipeline.seconds())
+        print(f"wrote {out / 'report.md'}, {out / 'summary.json'} from the finished stages' outputs")
+        return 0
     atomic_write_json(out / MARKER, {"command": "depthseg demo", "preset": name,
                                      "preset_values": dataclasses.asdict(preset),
                                      "stages": [["depthseg", *s.command()] for s in stages]})
@@ -86,8 +101,18 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     pipeline.run()
     seconds = pipeline.seconds()
+    summary = _summarise(out, name, preset, args.seed, seconds)
+    _print_table(summary)
+    print(f"\ndemo finished in {time.perf_counter() - t0:.0f} s (all stages: {summary['seconds']['total']:.0f} s): "
+          f"{out / 'report.md'}, {out / 'summary.json'}", flush=True)
+    return 0
+
+
+def _summarise(out: Path, name: str, preset, seed: int, seconds: dict[str, float]) -> dict:
+    """Build and write ``summary.json`` and ``report.md`` of a finished demo; returns the summary."""
     from depthseg.data.layout import DatasetLayout
     from depthseg.pipeline.demo import SCORED_SPLIT, TUNING_SPLIT, scored_models
+    from depthseg.pipeline.summary import build_summary, write_summary
 
     layout = DatasetLayout(out / "rgbd")
     world = {"drives": preset.drives, "frames_per_drive": preset.frames_per_drive, "size": preset.size,
@@ -110,14 +135,11 @@ def run(args: argparse.Namespace) -> int:
     curves = _curves(out, preset)
     if curves:
         notes = notes[:1]  # the curves say whether the budget plateaued
-    summary = build_summary(out, preset=name, seed=args.seed, seeds=preset.seeds, world=world, budget=budget,
+    summary = build_summary(out, preset=name, seed=seed, seeds=preset.seeds, world=world, budget=budget,
                             trainings=trainings, seconds=seconds, scadc_targets=scadc_targets,
                             split=SCORED_SPLIT, tuning_split=TUNING_SPLIT, notes=notes, curves=curves)
     write_summary(out, summary)
-    _print_table(summary)
-    print(f"\ndemo finished in {time.perf_counter() - t0:.0f} s (all stages: {summary['seconds']['total']:.0f} s): "
-          f"{out / 'report.md'}, {out / 'summary.json'}", flush=True)
-    return 0
+    return summary
 
 
 def _curves(out: Path, preset) -> dict | None:

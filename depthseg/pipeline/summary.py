@@ -208,7 +208,7 @@ def headline(comparisons: list[dict], models: dict, baseline: str, model: str = 
     if lo > 0:
         words = f"SCADC depth adds {d:+.2f} [{lo:+.2f}, {hi:+.2f}] mIoU over the strongest control, `{strongest}`"
     elif hi < 0:
-        words = (f"SSMA + SCADC depth scores {d:+.2f} [{lo:+.2f}, {hi:+.2f}] mIoU below the strongest control, "
+        words = (f"SSMA + SCADC depth scores {-d:.2f} [{-hi:.2f}, {-lo:.2f}] mIoU below the strongest control, "
                  f"`{strongest}`")
     else:
         words = (f"SSMA + SCADC depth is not separable from the strongest control, `{strongest}`: "
