@@ -87,12 +87,11 @@ class ScadcDataConfig:
 def frame_drive(layout: DatasetLayout, frame_id: str) -> str | None:
     """The KITTI raw drive a frame comes from (calibration ``source.drive``, else from the id), or None."""
     try:
-        source = layout.read_calib(frame_id).source
-        drive = source.drive if source is not None else None
+        drive = layout.recorded_drive(frame_id)
     except DepthsegError:
         drive = None
     if drive:
-        return str(drive)
+        return drive
     m = _DRIVE_IN_ID.search(frame_id)
     return m.group(1) if m else None
 

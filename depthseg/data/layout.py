@@ -179,3 +179,15 @@ class DatasetLayout:
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise DepthsegError(f"{path}: not valid JSON ({e})") from None
         return FrameCalib.from_dict(record, path)
+
+    def recorded_drive(self, frame_id: str) -> str | None:
+        """The KITTI raw drive the frame comes from, as its calibration record's ``source.drive`` (match-raw and
+        import-dc write it); None when the frame has no calibration record or the record names no drive.
+
+        Raises:
+            DepthsegError: a calibration record that cannot be read (see :meth:`read_calib`).
+        """
+        if not self.calib(frame_id).is_file():
+            return None
+        source = self.read_calib(frame_id).source
+        return str(source.drive) if source is not None and source.drive else None

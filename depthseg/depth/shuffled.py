@@ -36,13 +36,11 @@ SPLITS = ("train", "val", "test")
 
 
 def _drive_of(layout: DatasetLayout, frame_id: str) -> str:
-    path = layout.calib(frame_id)
-    if path.is_file():
-        source = layout.read_calib(frame_id).source
-        if source is not None and source.drive:
-            return str(source.drive)
-    raise DepthsegError(f"{path}: no source drive for frame {frame_id!r}, so its map cannot be drawn from another "
-                        f"drive")
+    drive = layout.recorded_drive(frame_id)
+    if drive is not None:
+        return drive
+    raise DepthsegError(f"{layout.calib(frame_id)}: no source drive for frame {frame_id!r}, so its map cannot be "
+                        f"drawn from another drive")
 
 
 def partner_frames(layout: DatasetLayout, seed: int = 0) -> dict[str, str]:

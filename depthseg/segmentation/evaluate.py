@@ -128,20 +128,10 @@ def evaluate_predictions(frames: Iterable[EvalFrame], num_classes: int = NUM_CLA
     return result
 
 
-def frame_drive(layout: DatasetLayout, frame_id: str) -> str | None:
-    """The raw drive a frame comes from (``calib/<id>.json`` ``source.drive``, as match-raw writes it); None when
-    the dataset does not record it."""
-    if not layout.calib(frame_id).is_file():
-        return None
-    source = layout.read_calib(frame_id).source
-    drive = source.drive if source is not None else None
-    return None if drive is None else str(drive)
-
-
 def frame_drives(layout: DatasetLayout, ids: Sequence[str]) -> list[str] | None:
-    """The raw drives the frames come from (:func:`frame_drive`), sorted; None when the dataset does not record
-    them for every frame."""
-    drives = [frame_drive(layout, fid) for fid in ids]
+    """The raw drives the frames come from (:meth:`DatasetLayout.recorded_drive`), sorted; None when the dataset
+    does not record them for every frame."""
+    drives = [layout.recorded_drive(fid) for fid in ids]
     return None if any(d is None for d in drives) else sorted(set(drives))
 
 
@@ -242,7 +232,7 @@ def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: Pre
     stage = StagedDir(out, overwrite, marker=MARKER, tool="evaluate-seg")
     try:
         writer = PredictionWriter(stage.path) if save_predictions else None
-        by_frame = {fid: frame_drive(layout, fid) for fid in ids}
+        by_frame = {fid: layout.recorded_drive(fid) for fid in ids}
         groups = None if any(d is None for d in by_frame.values()) else by_frame  # else: a group a frame
         frames = tqdm(dataset_frames_for(layout, ids, predictor, groups), total=len(ids), desc="evaluate-seg",
                       unit="frame", disable=not progress)
