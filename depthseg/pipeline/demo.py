@@ -237,7 +237,6 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
             return run_name(base, s, preset.seeds)
 
         rgb_run = train / name("adapnet_rgb")
-        rgb_best = rgb_run / "checkpoints" / "best.pt"
         stages.append(_train_seg(name("adapnet_rgb"), "adapnet_rgb_synth.yaml", rgb_run, d, preset,
                                  preset.rgb_steps, s, after=("match-raw",), what="AdapNet++ on RGB"))
         if "adapnet_rgb_matched" in preset.controls:
@@ -256,8 +255,7 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
             stages.append(_train_seg(
                 name(fused), "ssma_synth.yaml", fused_run, d, preset, preset.ssma_steps, s,
                 after=(f"train-{name('adapnet_rgb')}", f"train-{name(expert)}"), depth=folders[source],
-                extra=(f"fusion.rgb_checkpoint={rgb_best}",
-                       f"fusion.depth_checkpoint={expert_run / 'checkpoints' / 'best.pt'}"),
+                extra=_experts(rgb_run, expert_run),
                 what=f"SSMA, RGB + {folders[source]} depth, experts frozen"))
         if "ssma_rgb2" in preset.controls:
             second = train / name("adapnet_rgb_second")
@@ -267,8 +265,7 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
             stages.append(_train_seg(
                 name("ssma_rgb2"), "ssma_synth.yaml", train / name("ssma_rgb2"), d, preset, preset.ssma_steps, s,
                 after=(f"train-{name('adapnet_rgb')}", f"train-{name('adapnet_rgb_second')}"),
-                extra=("fusion.second_input=rgb", "data.depth_source=", f"fusion.rgb_checkpoint={rgb_best}",
-                       f"fusion.depth_checkpoint={second / 'checkpoints' / 'best.pt'}"),
+                extra=("fusion.second_input=rgb", "data.depth_source=", *_experts(rgb_run, second)),
                 what="control: SSMA of two RGB experts, no depth"))
         for model, source, _ in scored_models(preset):
             run = name(model)
@@ -286,8 +283,7 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
         stages.append(_train_seg(
             f"{prefix}ssma_scadc", "ssma_synth.yaml", train / f"{prefix}ssma_scadc", d, preset, steps["ssma_scadc"],
             first, after=(f"train-{prefix}adapnet_rgb", f"train-{prefix}adapnet_scadc"), depth=folders["scadc"],
-            extra=(f"fusion.rgb_checkpoint={rgb_run / 'checkpoints' / 'best.pt'}",
-                   f"fusion.depth_checkpoint={expert_run / 'checkpoints' / 'best.pt'}"),
+            extra=_experts(rgb_run, expert_run),
             what="learning curve: SSMA, RGB + SCADC depth"))
         for model, source in (("adapnet_rgb", None), ("ssma_scadc", folders["scadc"])):
             run = f"{prefix}{model}"
@@ -304,6 +300,12 @@ def demo_stages(out: Path, preset: DemoPreset, seed: int, workers: int) -> list[
                         what="the comparison: fixed-class mIoU, paired differences with bootstrap intervals, "
                              "per-class IoU, confusion matrices, examples"))
     return stages
+
+
+def _experts(rgb_run: Path, second_run: Path) -> tuple[str, str]:
+    """The overrides that start an SSMA from two stage-1 runs' best checkpoints (RGB, then the second branch)."""
+    return (f"fusion.rgb_checkpoint={rgb_run / 'checkpoints' / 'best.pt'}",
+            f"fusion.depth_checkpoint={second_run / 'checkpoints' / 'best.pt'}")
 
 
 def _train_seg(name: str, config: str, run: Path, data: str, preset: DemoPreset, steps: int, seed: int,
