@@ -18,6 +18,8 @@ import json
 import statistics
 from pathlib import Path
 
+import _machine
+
 REPO = Path(__file__).resolve().parents[1]
 GROUPS = (("world and dataset", ("synth", "match-raw")), ("depth sources", ("depth-",)),
           ("SCADC training", ("train-scadc",)), ("segmenter training", ("train-",)),
@@ -50,7 +52,10 @@ def steps_of(argv: list[str]) -> int | None:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--demo", type=Path, default=REPO / "runs" / "demo")
+    _machine.add_arguments(p)
     args = p.parse_args()
+    _machine.start(args, "bench_demo_budget", timed=False,
+                   note="figures from a finished demo's records, not measured now")
     record = args.demo / "demo.json"
     if not record.is_file() or not (args.demo / "summary.json").is_file():
         print(f"bench_demo_budget: no finished demo in {args.demo} (run `make demo`): skipped")

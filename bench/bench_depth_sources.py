@@ -20,6 +20,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import _machine  # noqa: E402
+
 from depthseg.depth.devkit import d1_all, fill_disparity  # noqa: E402
 from depthseg.depth.stereo import SGBMParams, compute_disparity  # noqa: E402
 from depthseg.geometry.projection import project_velodyne  # noqa: E402
@@ -58,12 +60,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2, help="OpenCV threads (default 2, the target's cores)")
+    _machine.add_arguments(ap)
     args = ap.parse_args()
     cv2.setNumThreads(args.threads)
     root = SAMPLES / "stereo2015" / "training"
     if not root.is_dir():
         print(f"bench_depth_sources: skipped, KITTI samples not found at {root} (set DEPTHSEG_KITTI_SAMPLES)")
         return 0
+    _machine.start(args, "bench_depth_sources", note=f"{cv2.getNumThreads()} OpenCV threads")
     left, right = read_rgb(root / "image_2/000046_10.png"), read_rgb(root / "image_3/000046_10.png")
     gt = read_disparity_png(root / "disp_occ_0/000046_10.png")
     h, w = left.shape[:2]

@@ -29,6 +29,8 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+import _machine  # noqa: E402
+
 from depthseg.encodings import DepthEncoding, depth_input, encode, hha  # noqa: E402
 from depthseg.encodings.fill import fill_holes  # noqa: E402
 from depthseg.io.depth_png import write_depth_png  # noqa: E402
@@ -70,8 +72,10 @@ def median_ms(fn, runs: int) -> tuple[float, float]:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=20)
+    _machine.add_arguments(p)
     args = p.parse_args()
     cv2.setNumThreads(1)
+    _machine.start(args, "bench_encodings", note="1 OpenCV thread")
     depth = street()
     holes = depth.copy()
     holes[np.random.default_rng(1).random(depth.shape) < 0.1] = 0.0  # 10 % holes, as a stereo map has

@@ -28,6 +28,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+import _machine  # noqa: E402
+
 from depthseg.depth import ipbasic  # noqa: E402
 
 REFS = Path(os.environ.get("DEPTHSEG_IP_BASIC_REFS", REPO.parent / "shared" / "ip_basic_refs"))
@@ -164,11 +166,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=30, help="timed calls per setting and implementation (>= 20)")
     parser.add_argument("--threads", type=int, default=None, help="cv2.setNumThreads (default: OpenCV's choice)")
+    _machine.add_arguments(parser)
     args = parser.parse_args()
     if args.runs < 20:
         parser.error("--runs must be at least 20")
     if args.threads is not None:
         cv2.setNumThreads(args.threads)
+    _machine.start(args, "bench_ipbasic", note=f"{cv2.getNumThreads()} OpenCV threads")
 
     refs = dict(np.load(REF_FILE)) if REF_FILE.is_file() else None
     depth = refs["input"] if refs is not None else synthetic_map()

@@ -21,6 +21,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import _machine  # noqa: E402
+
 from depthseg.geometry.projection import project_velodyne  # noqa: E402
 from depthseg.io import read_raw_calib, read_velodyne_bin  # noqa: E402
 
@@ -57,10 +59,12 @@ def median_ms(fn, repeats: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=200)
+    _machine.add_arguments(parser)
     args = parser.parse_args()
     if not RAW_DATE.is_dir():
         print(f"bench_projection: skipped, real KITTI samples not found at {SAMPLES} (set DEPTHSEG_KITTI_SAMPLES)")
         return
+    _machine.start(args, "bench_projection")
     calib = read_raw_calib(RAW_DATE)
     points = read_velodyne_bin(RAW_DATE / "2011_09_26_drive_0001_sync/velodyne_points/data/0000000005.bin")
     size = calib.image_size

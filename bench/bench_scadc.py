@@ -27,6 +27,8 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+import _machine  # noqa: E402
+
 from scadc import build_scadc  # noqa: E402
 
 MODELS = ("official", "fast", "resnet50")
@@ -76,6 +78,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--size", default="352x1216", help="HxW")
     ap.add_argument("--memory-of", choices=MODELS, help=argparse.SUPPRESS)  # internal: the child process
+    _machine.add_arguments(ap)
     args = ap.parse_args()
     H, W = (int(v) for v in args.size.lower().split("x"))
     if args.memory_of:
@@ -83,6 +86,7 @@ def main() -> None:
         return
 
     torch.set_num_threads(args.threads)
+    _machine.start(args, "bench_scadc")
     nets = {name: _build(name, H, W) for name in MODELS}
     with torch.inference_mode():
         a = nets["official"][0](*nets["official"][1])

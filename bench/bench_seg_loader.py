@@ -31,6 +31,8 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+import _machine  # noqa: E402
+
 from depthseg.engine.config import load_config  # noqa: E402
 from depthseg.engine.seeding import worker_init_fn  # noqa: E402
 from depthseg.segmentation.config import SegConfig  # noqa: E402
@@ -88,12 +90,14 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=8)
     p.add_argument("--samples", type=int, default=24)
     p.add_argument("--threads", type=int, default=2, help="torch threads of the training step")
+    _machine.add_arguments(p)
     args = p.parse_args()
     if not (args.data / "splits" / "train.txt").is_file():
         print(f"bench_seg_loader: no dataset at {args.data}; make one with `depthseg demo` "
               f"(or pass --data): skipped")
         return 0
     torch.set_num_threads(args.threads)
+    _machine.start(args, "bench_seg_loader")
     print(f"segmentation loader vs training step, data {args.data}, {args.threads} torch threads, "
           f"load average {os.getloadavg()[0]:.1f}")
     print("  wall: wall-clock seconds; cpu: CPU seconds (all threads of the process), the figure to trust when other")

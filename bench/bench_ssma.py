@@ -30,6 +30,8 @@ from torch.utils.flop_counter import FlopCounterMode
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+import _machine  # noqa: E402
+
 import ssma  # noqa: E402
 
 SIZE = (384, 768)
@@ -103,11 +105,13 @@ def main() -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--quick", action="store_true", help="time only SSMA-R50 and the baseline")
     p.add_argument("--memory-child", help=argparse.SUPPRESS)
+    _machine.add_arguments(p)
     args = p.parse_args()
     if args.memory_child:
         memory_child(args.memory_child)
         return 0
     torch.set_num_threads(args.threads)
+    _machine.start(args, "bench_ssma")
     torch.manual_seed(0)
     names = ["ssma-r50"] if args.quick else list(MODELS)
 

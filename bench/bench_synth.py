@@ -20,6 +20,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import _machine  # noqa: E402
+
 from depthseg.cli.synth import parse_size  # noqa: E402
 from depthseg.synth.world import SynthOptions, synthesize  # noqa: E402
 
@@ -31,7 +33,9 @@ def main() -> int:
     p.add_argument("--drives", type=int, default=1)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
+    _machine.add_arguments(p)
     args = p.parse_args()
+    _machine.start(args, "bench_synth")
     size = parse_size(args.size)
     per_frame, cpu_per_frame = [], []
     for r in range(args.repeats):

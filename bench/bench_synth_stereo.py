@@ -24,6 +24,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import _machine  # noqa: E402
+
 from depthseg.cli.synth import parse_size  # noqa: E402
 from depthseg.depth.devkit import fill_disparity  # noqa: E402
 from depthseg.depth.stereo import SGBMParams, disparities_for_width  # noqa: E402
@@ -64,7 +66,9 @@ def main() -> int:
     p.add_argument("--disparities", type=int, default=0,
                    help="SGBM's range (default: the sgbm source's, 128 at 1242 px wide, scaled with the width)")
     p.add_argument("--frames", type=int, default=20, help="frames per drive (default 20)")
+    _machine.add_arguments(p)
     args = p.parse_args()
+    _machine.start(args, "bench_synth_stereo", timed=False, note="D1-all accuracies: the load does not change them")
     rng = np.random.default_rng(args.master)
     sgbm = matchers(args.disparities or disparities_for_width(parse_size(args.size)[0]))
     scores: dict[str, list[tuple[float, float, float]]] = {k: [] for k in sgbm}

@@ -22,6 +22,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import _machine  # noqa: E402
+
 from depthseg.cli import demo  # noqa: E402
 from depthseg.cli.synth import parse_size  # noqa: E402
 from depthseg.data.splits import parse_ratio, split_by_drive  # noqa: E402
@@ -41,7 +43,9 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=d.workers)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--ratio", default="6:1", help="match-raw's train:val ratio (default 6:1, match-raw's)")
+    _machine.add_arguments(p)
     args = p.parse_args()
+    _machine.start(args, "bench_synth_world")
     opts = dict(drives=args.drives, frames_per_drive=args.frames_per_drive, seed=args.seed,
                 size=parse_size(args.size), semantics_every=args.semantics_every, workers=args.workers)
     tmp = Path(tempfile.mkdtemp(prefix="bench_synth_world_"))
