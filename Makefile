@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test demo lint bench clean
+.PHONY: venv test demo lint bench gpu-check clean
 
 venv: $(STAMP)
 
@@ -26,6 +26,10 @@ lint: venv
 
 bench: venv
 	$(PY) bench/run_all.py
+
+# the CUDA path in one command (AMP, channels-last, torch.compile, torchrun, deterministic); CPU rows without CUDA
+gpu-check: venv
+	$(PY) bench/gpu_check.py
 
 clean:
 	rm -rf runs/demo .pytest_cache .ruff_cache
