@@ -2,6 +2,7 @@
 lower scene (above / below each column's top lidar return). Prints the table (percent) and writes --out:
 
   metrics.json       fractions 0..1: miou, pixel_accuracy, iou {class: value | null}, excluded classes,
+                     scales and flip (the test-time views),
                      classes (the fixed list: train ids with ground-truth pixels), miou_fixed, stray classes,
                      regions {upper, lower} (same keys + miou_populated), confusion (19 x 19), per_drive
                      confusions, frames, and the dataset, split, depth source and checkpoint (what `depthseg
@@ -12,6 +13,8 @@ lower scene (above / below each column's top lidar return). Prints the table (pe
 
 Classes in neither the ground truth nor the prediction have no IoU and are left out of the mean (listed); mIoU
 (fixed list) averages over the classes of the ground truth only, so a stray prediction of an absent class adds no 0.
+--scales 0.5,0.75,1,1.25,1.5 --flip averages the softmax of the views (scales of the training scale, each also
+mirrored) at the label's size, the depth encoding recomputed at each scale; --batch N runs N frames a forward pass.
 --predictions scores saved train-id PNGs (e.g. another evaluation's pred/) instead of running a checkpoint.
 An existing --out is replaced only with --overwrite; the folder appears complete or not at all.
 
@@ -19,6 +22,8 @@ example:
   depthseg evaluate-seg --checkpoint runs/adapnet_rgb/checkpoints/best.pt --data rgbd --out runs/eval/rgb
   depthseg evaluate-seg --checkpoint runs/ssma/checkpoints/best.pt --data rgbd --depth scadc --out runs/eval/ssma \\
       --save-predictions
+  depthseg evaluate-seg --checkpoint runs/ssma/checkpoints/best.pt --data rgbd --out runs/eval/ssma_ms \\
+      --scales 0.5,0.75,1,1.25,1.5 --flip --batch 4
 """
 
 from __future__ import annotations
@@ -45,7 +50,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="results folder")
     p.add_argument("--save-predictions", action="store_true", help="write pred/ and pred_color/ PNGs")
     p.add_argument("--device", default="cpu", help="torch device for --checkpoint (default cpu)")
+    add_view_arguments(p)
     p.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+
+
+def add_view_arguments(p: argparse.ArgumentParser) -> None:
+    """``--scales``, ``--flip``, ``--batch`` (evaluate-seg and predict)."""
+    p.add_argument("--scales", default="1", metavar="S1,S2,...",
+                   help="test-time scales of the training scale, softmax averaged at the label's size (default 1; "
+                        "the papers' multi-scale: 0.5,0.75,1,1.25,1.5)")
+    p.add_argument("--flip", action="store_true", help="also average each scale's left-right mirrored view")
+    p.add_argument("--batch", type=int, default=1, metavar="N", help="frames a forward pass (default 1)")
+
+
+def views_of(args: argparse.Namespace):
+    """The :class:`~depthseg.segmentation.multiscale.Views` of ``--scales`` and ``--flip`` (one-line errors)."""
+    from depthseg.errors import DepthsegError
+    from depthseg.segmentation.multiscale import Views, parse_scales
+
+    if args.batch < 1:
+        raise DepthsegError(f"--batch {args.batch}: must be at least 1")
+    return Views(parse_scales(args.scales), args.flip)
 
 
 def training_drives(info: dict) -> list[str] | None:
@@ -78,6 +103,10 @@ def run(args: argparse.Namespace) -> int:
         raise DepthsegError(f"{args.out}: output folder exists and is not empty; pass --overwrite to replace it")
     ids = dataset_frames(layout, args.split)
     encoding, model, depth = None, None, args.depth
+    views, batch = views_of(args), None
+    if args.predictions is not None and (not views.single or args.batch != 1):
+        raise DepthsegError(f"{args.predictions}: saved predictions are scored as they are; --scales, --flip and "
+                            f"--batch apply to a --checkpoint")
     if args.checkpoint is not None:
         segmenter = load_segmenter(args.checkpoint, device=args.device)
         encoding, model = segmenter.encoding_name, dict(segmenter.info)
@@ -92,13 +121,17 @@ def run(args: argparse.Namespace) -> int:
         if not segmenter.needs_depth and depth is not None:
             raise DepthsegError(f"{args.checkpoint}: {no_depth_reason(segmenter)}; --depth {depth} would not be used")
         model["trained_drives"] = training_drives(model)
-        predictor = functools.partial(segmenter, depth_source=depth)
+        predictor = functools.partial(segmenter.predict_frames, depth_source=depth, views=views)
+        batch = args.batch
     else:
         predictor = SavedPredictions(args.predictions)
     record = evaluate_to_folder(layout, ids, predictor, args.out, split=args.split, checkpoint=args.checkpoint,
                                 depth=depth, encoding=encoding, save_predictions=args.save_predictions,
-                                overwrite=args.overwrite, model=model)
+                                overwrite=args.overwrite, model=model, batch=batch,
+                                views=views.record() if args.checkpoint is not None else None)
     print(format_table(record))
-    print(f"wrote {args.out / MARKER} ({len(ids)} frames)" + (", pred/ and pred_color/" if args.save_predictions
-                                                             else ""))
+    how = "" if views.single else f", scales {','.join(f'{s:g}' for s in views.scales)}" + \
+        (" and flipped" if views.flip else "")
+    print(f"wrote {args.out / MARKER} ({len(ids)} frames{how})" + (", pred/ and pred_color/" if args.save_predictions
+                                                                  else ""))
     return 0

@@ -2,13 +2,14 @@
 
   pred/<name>.png        train ids (uint8, 0..18)
   pred_color/<name>.png  Cityscapes palette
-  predict.json           checkpoint, inputs, frames
+  predict.json           checkpoint, inputs, test-time scales and flip, frames
 
 With --kitti-submission: <name>.png holding Cityscapes *label ids* (uint8), named as KITTI Semantics' test images
 (%06d_10.png), ready to zip and upload (`cd OUT && zip ../submission.zip *_10.png`), plus predict.json.
 
 An RGB-D model needs --depth: a folder of depth PNGs (KITTI encoding, metres * 256) named as the images, encoded
-for the network as in training (hole filling, then the checkpoint's encoding; HHA also needs --calib).
+for the network as in training (hole filling, resizing to the network's input size, then the checkpoint's encoding;
+HHA also needs --calib). --scales, --flip and --batch as in evaluate-seg.
 An existing --out is replaced only with --overwrite.
 
 example:
@@ -21,6 +22,8 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from depthseg.cli.evaluate_seg import add_view_arguments, views_of
 
 HELP = "segment new images with a checkpoint (optionally as a KITTI submission)"
 
@@ -35,6 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--kitti-submission", action="store_true",
                    help="write Cityscapes label ids as <name>.png, named as KITTI's test images")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    add_view_arguments(p)
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
 
 
@@ -42,10 +46,12 @@ def run(args: argparse.Namespace) -> int:
     from depthseg.segmentation.inference import load_segmenter
     from depthseg.segmentation.predict import find_images, predict_images
 
+    views = views_of(args)
     images = find_images(args.images, kitti_names=args.kitti_submission)
     segmenter = load_segmenter(args.checkpoint, device=args.device)
     n = predict_images(segmenter, images, args.out, depth_dir=args.depth, calib=args.calib,
-                       kitti_submission=args.kitti_submission, overwrite=args.overwrite, checkpoint=args.checkpoint)
+                       kitti_submission=args.kitti_submission, overwrite=args.overwrite, checkpoint=args.checkpoint,
+                       views=views, batch=args.batch)
     what = "KITTI submission PNGs (label ids)" if args.kitti_submission else "predictions in pred/ and pred_color/"
     print(f"wrote {n} {what} to {args.out}")
     return 0

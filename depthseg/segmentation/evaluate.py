@@ -18,6 +18,8 @@ tested with hand-made maps; :func:`dataset_frames_for` reads labels and lidar fr
      "per_drive": {drive: {"all": [[int]], "upper": [[int]], "lower": [[int]]}} (the frames' raw drives, or
                   their ids where the dataset records none; "upper"/"lower" only with regions; summed: "confusion"),
      "frames": [ids], "drives": [raw drives of the frames] | null, "predictions": "pred" | null,
+     "scales": [test-time scales, e.g. [1.0]] | null, "flip": bool | null (the views the predictions averaged,
+               :mod:`depthseg.segmentation.multiscale`; null for saved predictions),
      "model": {"step", "arch", "modality", "second_input" (an SSMA's second branch: depth, or rgb for the RGB-only
                control of two RGB experts; null otherwise), "backbone", "depth_source" (trained on), "encoding",
                "resize", "data", "train_split", "trained_drives"} | null (saved predictions)}
@@ -138,7 +140,7 @@ def frame_drives(layout: DatasetLayout, ids: Sequence[str]) -> list[str] | None:
 def evaluation_record(result: dict, *, data: str | Path | None, split: str | None, checkpoint: str | Path | None,
                       depth: str | None, encoding: str | None, predictions: bool,
                       class_names: Sequence[str] = TRAIN_CLASS_NAMES, drives: Sequence[str] | None = None,
-                      model: dict | None = None) -> dict:
+                      model: dict | None = None, views: dict | None = None) -> dict:
     """``metrics.json``'s content: :func:`evaluate_predictions`' result with what the report needs to find the
     images, labels and depth maps again."""
     record = {
@@ -158,6 +160,8 @@ def evaluation_record(result: dict, *, data: str | Path | None, split: str | Non
     record["drives"] = None if drives is None else list(drives)
     record["model"] = model
     record["predictions"] = PRED_DIR if predictions else None
+    record["scales"] = None if views is None else list(views["scales"])
+    record["flip"] = None if views is None else bool(views["flip"])
     return record
 
 
@@ -198,28 +202,44 @@ def upper_mask_of(layout: DatasetLayout, frame_id: str) -> np.ndarray | None:
 
 # A predictor maps (layout, frame id, label shape) to [H, W] train ids; inference.FramePredictor is one.
 PredictFn = Callable[[DatasetLayout, str, tuple[int, int]], np.ndarray]
+# A batch predictor maps (layout, frame ids, their label shapes) to their [H, W] train ids in one pass;
+# inference.FramePredictor.predict_frames is one (``evaluate-seg --batch``).
+BatchPredictFn = Callable[[DatasetLayout, Sequence[str], Sequence[tuple[int, int]]], Sequence[np.ndarray]]
 
 
-def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: PredictFn,
-                       groups: Mapping[str, str] | None = None) -> Iterator[EvalFrame]:
+def dataset_frames_for(layout: DatasetLayout, ids: Sequence[str], predictor: PredictFn | BatchPredictFn,
+                       groups: Mapping[str, str] | None = None, batch: int | None = None) -> Iterator[EvalFrame]:
     """Frames of a dataset with the predictor's prediction, its label, its upper-scene mask and its group
-    (``groups[id]``, e.g. its drive; without ``groups`` each frame is its own)."""
-    for fid in ids:
-        label = read_train_ids(layout.semantic(fid))
-        pred = predictor(layout, fid, label.shape)
-        yield EvalFrame(fid, pred, label, upper_mask_of(layout, fid), None if groups is None else groups[fid])
+    (``groups[id]``, e.g. its drive; without ``groups`` each frame is its own).
+
+    Args:
+        predictor: a :data:`PredictFn`; with ``batch``, a :data:`BatchPredictFn` given up to ``batch`` frames a call.
+    """
+    step = batch or 1
+    for start in range(0, len(ids), step):
+        chunk = list(ids[start:start + step])
+        labels = [read_train_ids(layout.semantic(fid)) for fid in chunk]
+        shapes = [label.shape for label in labels]
+        preds = predictor(layout, chunk, shapes) if batch else [predictor(layout, chunk[0], shapes[0])]
+        for fid, label, pred in zip(chunk, labels, preds):
+            yield EvalFrame(fid, pred, label, upper_mask_of(layout, fid), None if groups is None else groups[fid])
 
 
-def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: PredictFn, out: str | Path, *,
-                       split: str | None, checkpoint: str | Path | None = None, depth: str | None = None,
-                       encoding: str | None = None, save_predictions: bool = False, overwrite: bool = False,
-                       progress: bool = True, model: dict | None = None) -> dict:
+def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: PredictFn | BatchPredictFn,
+                       out: str | Path, *, split: str | None, checkpoint: str | Path | None = None,
+                       depth: str | None = None, encoding: str | None = None, save_predictions: bool = False,
+                       overwrite: bool = False, progress: bool = True, model: dict | None = None,
+                       batch: int | None = None, views: dict | None = None) -> dict:
     """Score the frames and publish ``out`` (``metrics.json``, ``table.txt``, optional ``pred/``, ``pred_color/``)
     atomically; an existing evaluation folder is replaced only with ``overwrite``.
 
     Args:
         model: what the checkpoint says about the model (recorded as ``model``), e.g.
             :attr:`depthseg.segmentation.inference.FramePredictor.info` with ``trained_drives``.
+        batch: ``predictor`` is a :data:`BatchPredictFn` given this many frames a call (see
+            :func:`dataset_frames_for`).
+        views: the test-time views the predictions were made with, recorded as ``scales`` and ``flip``
+            (:meth:`depthseg.segmentation.multiscale.Views.record`); None: unknown (saved predictions).
 
     Returns:
         the ``metrics.json`` record.
@@ -234,12 +254,13 @@ def evaluate_to_folder(layout: DatasetLayout, ids: Sequence[str], predictor: Pre
         writer = PredictionWriter(stage.path) if save_predictions else None
         by_frame = {fid: layout.recorded_drive(fid) for fid in ids}
         groups = None if any(d is None for d in by_frame.values()) else by_frame  # else: a group a frame
-        frames = tqdm(dataset_frames_for(layout, ids, predictor, groups), total=len(ids), desc="evaluate-seg",
-                      unit="frame", disable=not progress)
+        frames = tqdm(dataset_frames_for(layout, ids, predictor, groups, batch), total=len(ids),
+                      desc="evaluate-seg", unit="frame", disable=not progress)
         result = evaluate_predictions(frames, on_frame=writer)
         record = evaluation_record(result, data=layout.root, split=split, checkpoint=checkpoint, depth=depth,
                                    encoding=encoding, predictions=save_predictions,
-                                   drives=None if groups is None else sorted(set(groups.values())), model=model)
+                                   drives=None if groups is None else sorted(set(groups.values())), model=model,
+                                   views=views)
         atomic_write_text(stage.path / "table.txt", format_table(result) + "\n")
         atomic_write_json(stage.path / MARKER, record)
         stage.publish()

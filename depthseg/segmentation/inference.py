@@ -4,7 +4,9 @@ A :class:`FramePredictor` wraps the model a checkpoint rebuilds (``depthseg.segm
 model_from_checkpoint``) and predicts ``[H, W]`` train ids for an RGB image and/or its depth input (from the one
 ``depthseg.encodings.depth_input`` function): the image is resized by the training scale (``augment.resize``),
 padded to a multiple of the network's stride, and the logits are cropped back and resized (bilinear) to the
-label's size before the argmax, so scores are always taken at the label's resolution. A stage-3 model (SCADC inside
+label's size before the argmax, so scores are always taken at the label's resolution. Multi-scale and flipped views
+and batches of frames go through :mod:`depthseg.segmentation.multiscale` (:meth:`FramePredictor.logits` is its
+"logits of a batch"; :meth:`FramePredictor.frame` gives a frame's inputs at any size). A stage-3 model (SCADC inside
 the network) reads the dataset's raw SCADC inputs instead of an encoded depth map: the stereo and lidar-completion
 maps and the sparse lidar, resized with nearest resampling. An SSMA of two RGB branches (``fusion.second_input: rgb``)
 is an RGB model here: it reads the image alone (in both branches) and no depth.
@@ -27,6 +29,7 @@ from depthseg.errors import DepthsegError
 from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_rgb
 from depthseg.segmentation.evaluate import PRED_DIR, read_train_ids
+from depthseg.segmentation.multiscale import Frame, Views, network_size, segment
 
 STRIDE = 32  # AdapNet++ / SSMA downsample by 16 and their eASPP keeps the size; 32 leaves room for a deeper body
 
@@ -109,61 +112,94 @@ class FramePredictor:
     def needs_completion_maps(self) -> bool:
         return "completion" in self.modalities
 
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        """The model's inputs in its order: ``rgb``, ``depth``, or stage 3's ``rgb, stereo, lidar, sparse``."""
+        names = [m for m in self.modalities if m != "completion"]
+        return (*names, *COMPLETION_MAPS) if self.needs_completion_maps else tuple(names)
+
     @torch.no_grad()
-    def predict(self, rgb: np.ndarray, depth: np.ndarray | None = None,
-                shape: tuple[int, int] | None = None, maps: dict[str, np.ndarray] | None = None) -> np.ndarray:
-        """``rgb [H,W,3] uint8`` and ``depth [C,H,W] float32`` (the encoded input, for a depth model) or ``maps``
-        (stage 3: ``stereo``, ``lidar``, ``sparse`` ``[H,W]`` metres) -> ``[H,W] uint8`` train ids at the image's
-        size (or ``shape``, nearest)."""
-        inputs, names = [], []
-        if "rgb" in self.modalities:
-            inputs.append(torch.as_tensor(np.asarray(self.normalize_rgb(rgb), np.float32)))
-            names.append("rgb")
-        if self.needs_depth:
-            if depth is None:
-                raise DepthsegError(f"the model needs a {self.encoding_name} depth input (pass --depth)")
-            inputs.append(torch.as_tensor(np.asarray(depth, np.float32)))
-            names.append("depth")
-        if self.needs_completion_maps:
-            if maps is None or sorted(maps) != sorted(COMPLETION_MAPS):
-                raise DepthsegError(f"the model runs SCADC inside: it needs the {', '.join(COMPLETION_MAPS)} maps")
-            inputs += [torch.as_tensor(np.asarray(maps[k], np.float32))[None] for k in COMPLETION_MAPS]
-            names += list(COMPLETION_MAPS)
-        H, W = rgb.shape[:2]
-        h, w = self.input_size((H, W))
-        if (h, w) != (H, W):
-            resized = []
-            for name, t in zip(names, inputs):
-                if name == "rgb":
-                    t = nnf.interpolate(t[None], size=(h, w), mode="bilinear", align_corners=False)[0]
-                elif t.shape[-2:] != (h, w):  # a depth input at the image size: nearest
-                    t = nnf.interpolate(t[None], size=(h, w), mode="nearest")[0]
-                resized.append(t)
-            inputs = resized
+    def logits(self, inputs) -> torch.Tensor:
+        """The logits of a batch (:data:`depthseg.segmentation.multiscale.LogitsFn`): ``[B, C_i, h, w]`` inputs in
+        :attr:`input_names` order -> ``[B, K, h, w]``; padded to a multiple of :data:`STRIDE` and cropped back."""
+        h, w = inputs[0].shape[-2:]
         ph, pw = -h % STRIDE, -w % STRIDE
         # the sparse lidar pads with "no return"; images and dense maps repeat their edge
-        batch = [nnf.pad(t[None].to(self.device), (0, pw, 0, ph), mode="constant" if name == "sparse" else
-                         "replicate") for name, t in zip(names, inputs)]
+        batch = [nnf.pad(t.to(self.device), (0, pw, 0, ph), mode="constant" if name == "sparse" else "replicate")
+                 for name, t in zip(self.input_names, inputs)]
         out = self.model(*batch)
-        logits = (out["out"] if isinstance(out, dict) else out)[:, :, :h, :w]
-        target = tuple(shape) if shape is not None else (H, W)
-        if logits.shape[-2:] != target:
-            logits = nnf.interpolate(logits.float(), size=target, mode="bilinear", align_corners=False)
-        return logits[0].argmax(0).to(torch.uint8).cpu().numpy()
+        return (out["out"] if isinstance(out, dict) else out)[:, :, :h, :w]
+
+    def frame(self, rgb: np.ndarray, depth=None, shape: tuple[int, int] | None = None,
+              maps: dict[str, np.ndarray] | None = None) -> Frame:
+        """A frame for :func:`depthseg.segmentation.multiscale.segment`: its inputs at any network size.
+
+        Args:
+            rgb: ``[H, W, 3] uint8``.
+            depth: for a depth model: ``[C, H', W'] float32`` encoded input (resized with nearest resampling), or
+                a callable ``(h, w) -> [C, h, w]`` that encodes the depth at that size (:meth:`depth_at`).
+            shape: the prediction's size (default the image's).
+            maps: stage 3: ``stereo``, ``lidar``, ``sparse`` ``[H, W]`` metres (resized with nearest resampling).
+        """
+        image = None
+        if "rgb" in self.modalities:
+            image = torch.as_tensor(np.asarray(self.normalize_rgb(rgb), np.float32))
+        if self.needs_depth and depth is None:
+            raise DepthsegError(f"the model needs a {self.encoding_name} depth input (pass --depth)")
+        if self.needs_completion_maps and (maps is None or sorted(maps) != sorted(COMPLETION_MAPS)):
+            raise DepthsegError(f"the model runs SCADC inside: it needs the {', '.join(COMPLETION_MAPS)} maps")
+        raw = [torch.as_tensor(np.asarray(maps[k], np.float32))[None] for k in COMPLETION_MAPS] \
+            if self.needs_completion_maps else []
+        H, W = rgb.shape[:2]
+
+        def nearest(t: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+            return t if tuple(t.shape[-2:]) == size else nnf.interpolate(t[None], size=size, mode="nearest")[0]
+
+        def inputs_at(size: tuple[int, int]) -> list[torch.Tensor]:
+            out = []
+            if image is not None:
+                out.append(image if size == (H, W) else
+                           nnf.interpolate(image[None], size=size, mode="bilinear", align_corners=False)[0])
+            if self.needs_depth:
+                out.append(torch.as_tensor(np.asarray(depth(size), np.float32)) if callable(depth) else
+                           nearest(torch.as_tensor(np.asarray(depth, np.float32)), size))
+            return out + [nearest(t, size) for t in raw]
+
+        return Frame(inputs_at, (H, W), tuple(shape) if shape is not None else (H, W))
+
+    def segment(self, frames: list[Frame], views: Views | None = None) -> list[np.ndarray]:
+        """``[H, W] uint8`` train ids of ``frames`` (one batch), over ``views`` (default: one view)."""
+        return segment(frames, self.logits, views or Views(), self.scale)
+
+    def predict(self, rgb: np.ndarray, depth: np.ndarray | None = None,
+                shape: tuple[int, int] | None = None, maps: dict[str, np.ndarray] | None = None,
+                views: Views | None = None) -> np.ndarray:
+        """``rgb [H,W,3] uint8`` and ``depth [C,H,W] float32`` (the encoded input, for a depth model) or ``maps``
+        (stage 3: ``stereo``, ``lidar``, ``sparse`` ``[H,W]`` metres) -> ``[H,W] uint8`` train ids at the image's
+        size (or ``shape``): the image resized by the training scale, the logits resized (bilinear) to ``shape``
+        before the argmax; over ``views`` (:mod:`depthseg.segmentation.multiscale`) when given."""
+        return self.segment([self.frame(rgb, depth, shape, maps)], views)[0]
 
     def input_size(self, size: tuple[int, int]) -> tuple[int, int]:
         """``(H, W)`` the network sees for an image of ``size``."""
-        return (max(1, round(size[0] * self.scale)), max(1, round(size[1] * self.scale)))
+        return network_size(size, self.scale)
 
-    def encode_depth(self, depth: np.ndarray, K: np.ndarray | None) -> np.ndarray:
-        """``[C,H,W]`` network input of a depth map (``[H,W]`` metres) outside a dataset (``depthseg predict``)."""
-        from depthseg.encodings import encode_depth
+    def depth_at(self, depth: np.ndarray, K: np.ndarray | None):
+        """``(h, w) -> [C, h, w]`` network input of a depth map (``[H, W]`` metres) outside a dataset (``depthseg
+        predict``): filled once, then at each size resized (nearest, K scaled alike) and encoded."""
+        from depthseg.encodings import encode, prepare
 
-        return encode_depth(depth, K, self.encoding)
+        filled = prepare(depth, self.encoding)
 
-    def __call__(self, layout: DatasetLayout, frame_id: str, shape: tuple[int, int],
-                 depth_source: str | None = None) -> np.ndarray:
-        """A dataset frame's prediction at the label's ``shape`` (the evaluation's predictor)."""
+        def at(size: tuple[int, int]) -> np.ndarray:
+            d, k = (filled, K) if size == filled.shape else _resize_depth(filled, K, size)
+            return encode(d, k, self.encoding)
+        return at
+
+    def dataset_frame(self, layout: DatasetLayout, frame_id: str, shape: tuple[int, int],
+                      depth_source: str | None = None) -> Frame:
+        """A dataset frame (:meth:`frame`) predicted at the label's ``shape``; a depth model's input comes from
+        :func:`depthseg.encodings.depth_input` at each network size."""
         rgb = read_rgb(layout.image_2(frame_id))
         depth = maps = None
         if self.needs_completion_maps:
@@ -181,17 +217,31 @@ class FramePredictor:
                                     f"under {layout.root / 'depth'})")
             from depthseg.encodings import depth_input
 
-            warp = None
-            if self.scale != 1.0:
-                warp = functools.partial(_resize_depth, size=self.input_size(rgb.shape[:2]))
-            depth = depth_input(layout, frame_id, depth_source, self.encoding, warp=warp)
-        return self.predict(rgb, depth, shape, maps)
+            full = rgb.shape[:2]
+
+            def depth(size: tuple[int, int]) -> np.ndarray:
+                warp = None if size == full else functools.partial(_resize_depth, size=size)
+                return depth_input(layout, frame_id, depth_source, self.encoding, warp=warp)
+        return self.frame(rgb, depth, shape, maps)
+
+    def predict_frames(self, layout: DatasetLayout, frame_ids, shapes, depth_source: str | None = None,
+                       views: Views | None = None) -> list[np.ndarray]:
+        """Dataset frames' predictions at their labels' ``shapes``, in one batch (``evaluate-seg --batch``)."""
+        frames = [self.dataset_frame(layout, fid, shape, depth_source) for fid, shape in zip(frame_ids, shapes)]
+        return self.segment(frames, views)
+
+    def __call__(self, layout: DatasetLayout, frame_id: str, shape: tuple[int, int],
+                 depth_source: str | None = None) -> np.ndarray:
+        """A dataset frame's prediction at the label's ``shape`` (the evaluation's predictor)."""
+        return self.predict_frames(layout, [frame_id], [shape], depth_source)[0]
 
 
 def _resize_depth(depth: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Nearest resize of a (filled) depth map to ``size`` (H, W), with K scaled alike (a depth_input warp)."""
     H, W = depth.shape
     out = cv2.resize(depth, (size[1], size[0]), interpolation=cv2.INTER_NEAREST)
+    if K is None:  # an encoding that needs no intrinsics (jet, depth)
+        return out, None
     K = np.array(K, np.float64)
     K[0] *= size[1] / W
     K[1] *= size[0] / H

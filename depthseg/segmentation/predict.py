@@ -22,6 +22,7 @@ from depthseg.io.labels import colorize_train_ids, train_ids_to_label_ids
 from depthseg.io.staging import StagedDir
 from depthseg.segmentation.evaluate import PRED_COLOR_DIR, PRED_DIR
 from depthseg.segmentation.inference import FramePredictor, no_depth_reason
+from depthseg.segmentation.multiscale import Views
 
 MARKER = "predict.json"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -64,12 +65,15 @@ def read_intrinsics(calib: Path | None, name: str) -> np.ndarray | None:
 
 def predict_images(segmenter: FramePredictor, images: Sequence[Path], out: str | Path, *, depth_dir: Path | None = None,
                    calib: Path | None = None, kitti_submission: bool = False, overwrite: bool = False,
-                   checkpoint: Path | None = None) -> int:
+                   checkpoint: Path | None = None, views: Views | None = None, batch: int = 1) -> int:
     """Segment ``images`` into ``out`` (published atomically). Returns the number of images.
 
     Args:
-        depth_dir: depth PNGs named as the images (for a depth model).
+        depth_dir: depth PNGs named as the images (for a depth model): filled, then resized (nearest, K scaled
+            alike) to each size the network sees and encoded there, as in training and ``evaluate-seg``.
         calib: K for the depth encoding (HHA needs it): a folder of ``<name>.json`` or one JSON file.
+        views: test-time scales and flip (:mod:`depthseg.segmentation.multiscale`); default one view.
+        batch: images a forward pass.
     """
     if segmenter.needs_completion_maps:
         raise DepthsegError(f"{checkpoint}: a stage-3 model (SCADC inside) reads stereo, lidar-completion and sparse "
@@ -81,29 +85,41 @@ def predict_images(segmenter: FramePredictor, images: Sequence[Path], out: str |
         raise DepthsegError(f"{checkpoint}: {no_depth_reason(segmenter)}; --depth {depth_dir} would not be used")
     if segmenter.needs_depth and segmenter.encoding_name == "hha" and calib is None:
         raise DepthsegError(f"{checkpoint}: the model takes HHA depth, which needs the camera matrix; pass --calib")
+    if batch < 1:
+        raise DepthsegError(f"--batch {batch}: must be at least 1")
+    views = views or Views()
+
+    def frame(path: Path):
+        rgb = read_rgb(path)
+        depth = None
+        if segmenter.needs_depth:
+            depth_path = depth_dir / f"{path.stem}.png"
+            metres = read_depth_png(depth_path)
+            if metres.shape != rgb.shape[:2]:
+                raise DepthsegError(f"{depth_path}: depth of size {metres.shape[1]}x{metres.shape[0]}, the "
+                                    f"image is {rgb.shape[1]}x{rgb.shape[0]}")
+            depth = segmenter.depth_at(metres, read_intrinsics(calib, path.stem))
+        return segmenter.frame(rgb, depth)
+
     stage = StagedDir(out, overwrite, marker=MARKER, tool="predict")
     try:
-        for path in tqdm(images, desc="predict", unit="image"):
-            rgb = read_rgb(path)
-            depth = None
-            if segmenter.needs_depth:
-                depth_path = depth_dir / f"{path.stem}.png"
-                depth = segmenter.encode_depth(read_depth_png(depth_path), read_intrinsics(calib, path.stem))
-                if depth.shape[-2:] != rgb.shape[:2]:
-                    raise DepthsegError(f"{depth_path}: depth of size {depth.shape[-1]}x{depth.shape[-2]}, the "
-                                        f"image is {rgb.shape[1]}x{rgb.shape[0]}")
-            pred = segmenter.predict(rgb, depth)
-            if kitti_submission:
-                atomic_write_png(stage.path / f"{path.stem}.png", train_ids_to_label_ids(pred))
-            else:
-                atomic_write_png(stage.path / PRED_DIR / f"{path.stem}.png", pred)
-                atomic_write_png(stage.path / PRED_COLOR_DIR / f"{path.stem}.png",
-                                 colorize_train_ids(pred)[..., ::-1].copy())
+        bar = tqdm(total=len(images), desc="predict", unit="image")
+        for start in range(0, len(images), batch):
+            chunk = images[start:start + batch]
+            for path, pred in zip(chunk, segmenter.segment([frame(p) for p in chunk], views)):
+                if kitti_submission:
+                    atomic_write_png(stage.path / f"{path.stem}.png", train_ids_to_label_ids(pred))
+                else:
+                    atomic_write_png(stage.path / PRED_DIR / f"{path.stem}.png", pred)
+                    atomic_write_png(stage.path / PRED_COLOR_DIR / f"{path.stem}.png",
+                                     colorize_train_ids(pred)[..., ::-1].copy())
+            bar.update(len(chunk))
+        bar.close()
         atomic_write_json(stage.path / MARKER, {
             "kind": "depthseg predict", "checkpoint": None if checkpoint is None else str(Path(checkpoint).resolve()),
             "images": str(Path(images[0]).parent.resolve()), "depth": None if depth_dir is None else
             str(Path(depth_dir).resolve()), "encoding": segmenter.encoding_name,
-            "format": "kitti-submission (label ids)" if kitti_submission else "train ids",
+            "format": "kitti-submission (label ids)" if kitti_submission else "train ids", **views.record(),
             "frames": [p.stem for p in images]})
         stage.publish()
     except BaseException:
