@@ -9,12 +9,19 @@ official form (``build_scadc()`` in eval mode: the released architecture, unfuse
 fast <= 2.0x; the official code takes about 3.5x). On a machine shared with other work, trust the ratios more than
 the milliseconds. Then each model's peak memory of one forward is measured in a fresh process (peak resident set
 size minus the resident size just before the forward). The two SCADC forms are checked to agree first.
+
+Each model's minor page faults and system CPU seconds a forward are printed too: glibc hands every buffer above
+32 MB (SCADC's full-resolution activations: 55 MB at 32 channels, 110 MB at 64) straight from the kernel and gives
+it back when freed, so each such buffer is faulted in anew at every forward; ResNet-50's activations are smaller.
+``--keep-memory`` reruns the bench with glibc keeping freed memory for reuse (``MALLOC_MMAP_MAX_=0``,
+``MALLOC_TRIM_THRESHOLD_``), as a caching allocator (jemalloc, tcmalloc) would: the faults then vanish.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -78,8 +85,13 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--size", default="352x1216", help="HxW")
     ap.add_argument("--memory-of", choices=MODELS, help=argparse.SUPPRESS)  # internal: the child process
+    ap.add_argument("--keep-memory", action="store_true",
+                    help="run with glibc keeping freed memory (MALLOC_MMAP_MAX_=0, MALLOC_TRIM_THRESHOLD_)")
     _machine.add_arguments(ap)
     args = ap.parse_args()
+    if args.keep_memory and os.environ.get("MALLOC_MMAP_MAX_") != "0":  # glibc reads them when the process starts
+        env = dict(os.environ, MALLOC_MMAP_MAX_="0", MALLOC_TRIM_THRESHOLD_=str(2**40))
+        os.execve(sys.executable, [sys.executable, *sys.argv], env)
     H, W = (int(v) for v in args.size.lower().split("x"))
     if args.memory_of:
         print(json.dumps({"peak_mib": peak_memory(args.memory_of, H, W, args.threads)}))
@@ -93,13 +105,17 @@ def main() -> None:
         b = nets["fast"][0](*nets["fast"][1])
         err = float((a.depth - b.depth).abs().max() / a.depth.abs().max())
         times: dict[str, list[float]] = {name: [] for name in MODELS}
+        faults: dict[str, list[tuple[int, float]]] = {name: [] for name in MODELS}
         for net, x in nets.values():  # warm-up
             net(*x)
         for _ in range(args.runs):
             for name, (net, x) in nets.items():
+                r0 = resource.getrusage(resource.RUSAGE_SELF)
                 t0 = time.perf_counter()
                 net(*x)
                 times[name].append(time.perf_counter() - t0)
+                r1 = resource.getrusage(resource.RUSAGE_SELF)
+                faults[name].append((r1.ru_minflt - r0.ru_minflt, r1.ru_stime - r0.ru_stime))
     med = {name: statistics.median(v) for name, v in times.items()}
     print(f"SCADC vs ResNet-50 forward, {H}x{W}, batch 1, fp32, {args.threads} threads, median of {args.runs}, "
           f"torch {torch.__version__}")
@@ -107,6 +123,12 @@ def main() -> None:
     for name in MODELS:
         ratio = med[name] / med["resnet50"]
         print(f"  {name:9s} {1000 * med[name]:8.0f} ms   {ratio:4.2f}x ResNet-50")
+    memory = "glibc keeping freed memory (--keep-memory)" if os.environ.get("MALLOC_MMAP_MAX_") == "0" else \
+        "glibc's defaults"
+    print(f"page faults a forward, {memory} (median):")
+    for name in MODELS:
+        print(f"  {name:9s} {statistics.median(f for f, _ in faults[name]):8.0f} minor faults, "
+              f"{statistics.median(s for _, s in faults[name]):5.2f} s of system CPU time")
     print("peak memory of one forward (fresh process, peak RSS minus RSS before):")
     for name in MODELS:
         res = subprocess.run([sys.executable, __file__, "--memory-of", name, "--size", args.size,

@@ -24,6 +24,11 @@ class SAConv(nn.Module):
     sparsity normaliser ``9 / sum_3x3(m)`` and never applies it; ``normalise=True`` applies it (zero where the
     window holds no valid pixel).
 
+    Without the normaliser ``b`` is passed to the convolution (oneDNN adds it in the kernel) and the ReLU works in
+    place: at full resolution and 64 channels every separate pass allocates a fresh 110 MB buffer, which glibc maps
+    from the kernel and returns at each free, so these passes cost page faults more than arithmetic (the outputs
+    are the same, bit for bit; ``tests/test_scadc_blocks.py``).
+
     Args:
         in_channels, out_channels: channel counts.
         normalise: apply the sparsity normaliser.
@@ -38,14 +43,19 @@ class SAConv(nn.Module):
         self.relu = relu
         nn.init.kaiming_normal_(self.conv.weight, mode="fan_out", nonlinearity="relu")
 
-    def forward(self, x: torch.Tensor, m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        y = self.conv(x * m)
+    def forward(self, x: torch.Tensor, m: torch.Tensor,
+                consume_input: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """``consume_input``: ``x`` is a temporary the caller no longer needs; it is masked in place when autograd is
+        not recording (the same values, one full-resolution buffer fewer)."""
+        masked = x.mul_(m) if consume_input and not torch.is_grad_enabled() else x * m
         if self.normalise:
             count = F.avg_pool2d(m, 3, stride=1, padding=1, count_include_pad=True) * 9.0
-            y = y * (9.0 / count.clamp(min=1.0))  # y is 0 where the window is empty
-        y = y + self.bias.view(1, -1, 1, 1)
+            y = self.conv(masked).mul_(9.0 / count.clamp(min=1.0))  # y is 0 where the window is empty
+            y = y.add_(self.bias.view(1, -1, 1, 1))
+        else:  # the bias inside the convolution: no separate pass over the output
+            y = F.conv2d(masked, self.conv.weight, self.bias, padding=1)
         if self.relu:
-            y = F.relu(y)
+            y = y.relu_()
         return y, F.max_pool2d(m, 3, stride=1, padding=1)
 
 
@@ -69,7 +79,8 @@ class Hourglass(nn.Module):
     """One encoder-decoder of the stacked hourglass (PSMNet's ``hourglass`` at 2 strides, as in SCADC).
 
     ``forward(x, presqu, postsqu)`` returns ``(out, pre, post)``: ``pre`` (H/2) and ``post`` (H/2) feed the next
-    hourglass; ``out`` (H) has no final ReLU.
+    hourglass; ``out`` (H) has no final ReLU. The sums and ReLUs work in place on the fresh outputs of the
+    convolutions (BatchNorm's and the convolutions' backward passes do not read their outputs).
 
     Args:
         width: channels at full resolution; ``2 * width`` inside.
@@ -88,9 +99,9 @@ class Hourglass(nn.Module):
     def forward(self, x: torch.Tensor, presqu: torch.Tensor | None = None,
                 postsqu: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         pre = self.pre(self.down1(x))
-        pre = F.relu(pre + postsqu) if postsqu is not None else F.relu(pre)
+        pre = (pre + postsqu).relu_() if postsqu is not None else pre.relu_()
         b = self.mid(self.down2(pre))
-        post = F.relu(self.up1(b) + (presqu if presqu is not None else pre))
+        post = self.up1(b).add_(presqu if presqu is not None else pre).relu_()
         return self.up2(post), pre, post
 
 

@@ -134,8 +134,8 @@ class APC(nn.Module):
 
     def forward(self, sparse: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         x, m = sparse, mask
-        for layer in self.layers:
-            x, m = layer(x, m)
+        for i, layer in enumerate(self.layers):
+            x, m = layer(x, m, consume_input=i > 0)  # the first layer reads the caller's sparse map
         if self.kind == "softmax":
             return F.softmax(x, dim=1)[:, 1:2]
         return torch.sigmoid(x)
