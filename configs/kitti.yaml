@@ -9,7 +9,7 @@ paths:
   cityscapes: ""                              # Cityscapes root for RGB-D pretraining (empty = none)
   out: runs/kitti
 stages:
-  stereo: sgbm                                # or external:psmnet_disp?kind=disparity (PSMNet's KITTI weights saw all 200 frames)
+  stereo: sgbm                                # or external:psmnet_disp,kind=disparity (PSMNet's KITTI weights saw all 200 frames)
   lidar: ipbasic
   scadc: scadc_kitti.yaml                     # configs/ files (or paths)
   adapnet_rgb: adapnet_rgb_kitti.yaml

@@ -62,7 +62,7 @@ def _dataset(tmp_path, val=("b",)):
 
 def test_depth_and_evaluate_end_to_end(tmp_path, capsys):
     layout, gt = _dataset(tmp_path)
-    spec = "sgbm?num_disparities=32&fill=background"
+    spec = "sgbm:num_disparities=32,fill=background"
     assert main(["depth", "--data", str(layout.root), "--source", spec]) == 0
     name = "sgbm-num_disparities-32-fill-background"
     for fid in ("a", "b"):
@@ -132,15 +132,15 @@ def test_errors_are_one_line(tmp_path, capsys):
     assert main(["depth", "--data", str(layout.root), "--source", "nope"]) == 2
     assert capsys.readouterr().err.strip() == (
         "depthseg depth: error: unknown depth source 'nope'; valid: external, ipbasic, pick, scadc, sgbm, shuffle "
-        "(external as external:DIR, shuffle as shuffle:FOLDER, pick as pick:FOLDER,FOLDER)")
-    assert main(["depth", "--data", str(layout.root), "--source", "sgbm?num_disparities=32", "--split", "val"]) == 2
+        "(their options: depthseg depth --help)")
+    assert main(["depth", "--data", str(layout.root), "--source", "sgbm:num_disparities=32", "--split", "val"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "val.txt: split 'val' is empty" in err
     (tmp_path / "ext").mkdir()
     assert main(["depth", "--data", str(layout.root), "--source", f"external:{tmp_path / 'ext'}"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "ext/a.png: external depth map of frame a not found" in err
-    assert main(["depth", "--data", str(layout.root), "--source", "sgbm?num_disparities=32"]) == 0
+    assert main(["depth", "--data", str(layout.root), "--source", "sgbm:num_disparities=32"]) == 0
     capsys.readouterr()
     assert main(["evaluate-depth", "--data", str(layout.root), "--source", "sgbm-num_disparities-32"]) == 2
     err = capsys.readouterr().err
@@ -152,7 +152,7 @@ def test_errors_are_one_line(tmp_path, capsys):
 
 def test_evaluate_names_a_missing_lidar_map(tmp_path, capsys):
     layout, _ = _dataset(tmp_path)
-    main(["depth", "--data", str(layout.root), "--source", "sgbm?num_disparities=32"])
+    main(["depth", "--data", str(layout.root), "--source", "sgbm:num_disparities=32"])
     (layout.root / "velodyne_raw" / "b.png").unlink()
     capsys.readouterr()
     assert main(["evaluate-depth", "--data", str(layout.root), "--source", "sgbm-num_disparities-32"]) == 2
@@ -161,7 +161,7 @@ def test_evaluate_names_a_missing_lidar_map(tmp_path, capsys):
 
 def test_evaluate_skips_frames_without_ground_truth_and_fails_when_none_has_it(tmp_path, capsys):
     layout, _ = _dataset(tmp_path)
-    main(["depth", "--data", str(layout.root), "--source", "sgbm?num_disparities=32"])
+    main(["depth", "--data", str(layout.root), "--source", "sgbm:num_disparities=32"])
     (layout.root / "groundtruth" / "b.png").unlink()
     capsys.readouterr()
     assert main(["evaluate-depth", "--data", str(layout.root), "--source", "sgbm-num_disparities-32",
@@ -202,7 +202,7 @@ def test_a_source_fusing_other_sources_plugs_in(tmp_path):
     with pytest.raises(DepthsegError, match=r"depth/sgbm-num_disparities-32/a\.png: input depth map of source "
                                             r"'sgbm-num_disparities-32' needed by 'mean' not found"):
         write_depth_maps(layout, fusion, ["a", "b"], progress=False)
-    assert main(["depth", "--data", str(layout.root), "--source", "sgbm?num_disparities=32"]) == 0
+    assert main(["depth", "--data", str(layout.root), "--source", "sgbm:num_disparities=32"]) == 0
     assert main(["depth", "--data", str(layout.root), "--source", f"external:{layout.root / 'groundtruth'}",
                  "--name", "oracle"]) == 0
     summary = write_depth_maps(layout, fusion, ["a", "b"], progress=False)
@@ -292,7 +292,8 @@ def test_a_failed_first_frame_leaves_no_folder(tmp_path, capsys):
     assert not (layout.root / "depth" / "x").exists()
 
 
-@pytest.mark.parametrize("name", ["../../escaped", "a/b", ".", "..", "", "x&kind=disparity", "sp ace"])
+@pytest.mark.parametrize("name", ["../../escaped", "a/b", ".", "..", "", "x&kind=disparity", "x,kind=disparity",
+                                  "sp ace"])
 def test_name_must_be_a_plain_folder_name(tmp_path, capsys, name):
     layout, _ = _dataset(tmp_path)
     assert _depth(layout, "--source", f"external:{layout.root / 'dense'}", "--name", name) == 2
@@ -304,7 +305,7 @@ def test_name_must_be_a_plain_folder_name(tmp_path, capsys, name):
 
 def test_name_option_of_the_spec_is_checked_too(tmp_path, capsys):
     layout, _ = _dataset(tmp_path)
-    assert _depth(layout, "--source", f"external:{layout.root / 'dense'}?name=../escaped") == 2
+    assert _depth(layout, "--source", f"external:{layout.root / 'dense'},name=../escaped") == 2
     assert "external: name '../escaped': use only letters" in capsys.readouterr().err
     assert not (layout.root / "escaped").exists()
     assert _depth(layout, "--source", f"external:{layout.root / 'dense'}", "--name", "ok.v2_x-1") == 0
@@ -430,7 +431,7 @@ def test_a_lidar_only_source_does_not_read_the_right_image(tmp_path, capsys):
     assert main(["depth", "--data", str(layout.root), "--source", "ipbasic"]) == 0
     assert read_depth_png(layout.depth("ipbasic", "a")).max() > 0
     capsys.readouterr()
-    assert main(["depth", "--data", str(layout.root), "--source", "sgbm?num_disparities=32"]) == 2
+    assert main(["depth", "--data", str(layout.root), "--source", "sgbm:num_disparities=32"]) == 2
     assert "image_3/a.png: unreadable image" in capsys.readouterr().err
 
 

@@ -79,14 +79,14 @@ def test_a_frame_no_folder_holds_is_a_one_line_error(layout, capsys):
 
 
 def test_names_and_refusals(layout, capsys):
-    assert build_source("pick:a,b,full?name=xfit").name == "xfit"
+    assert build_source("pick:a,b,full,name=xfit").name == "xfit"
     assert build_source("pick:a, b").folders == ("a", "b")
     assert main(["depth", "--data", str(layout.root), "--source", "pick:b,full", "--name", "xfit"]) == 0
     assert {fid: _source_of(layout, "xfit", fid) for fid in IDS} == \
         dict(zip(IDS, ["full", "b", "b", "b", "full", "full"]))
-    for spec, message in [("pick", "name the folders to pick from"), ("pick:a,,b", "an empty folder name"),
-                          ("pick:a,a", "folder 'a' listed twice"), ("pick:a,b?name=a", "output folder 'a' is one"),
-                          ("pick:a/../b", "pick: folder 'a/../b'"), ("pick:a?seed=1", "unknown option(s) seed")]:
+    for spec, message in [("pick", "name the folders to pick from"), ("pick:a,,b", "an empty item"),
+                          ("pick:a,a", "folder 'a' listed twice"), ("pick:a,b,name=a", "output folder 'a' is one"),
+                          ("pick:a/../b", "pick: folder 'a/../b'"), ("pick:a,seed=1", "unknown option(s) seed")]:
         with pytest.raises(DepthsegError, match=re.escape(message)):
             build_source(spec)
 
@@ -104,7 +104,7 @@ def test_shards_and_workers_record_every_frame(layout):
     for k in (1, 2):
         assert main(["depth", "--data", str(layout.root), "--source", "pick:a,b,full", "--shard", f"{k}/2"]) == 0
     assert len(read_picked(layout, "pick-a-b-full")) == 6
-    assert main(["depth", "--data", str(layout.root), "--source", "pick:a,b,full?name=w", "--workers", "2"]) == 0
+    assert main(["depth", "--data", str(layout.root), "--source", "pick:a,b,full,name=w", "--workers", "2"]) == 0
     assert read_picked(layout, "w") == read_picked(layout, "pick-a-b-full")
 
 
@@ -167,9 +167,9 @@ def test_cross_fitted_scadc_end_to_end(tmp_path, capsys):
     data = ["depth", "--data", str(root)]
     for k in (0, 1):
         assert main([*data, "--split", f"fold_{k}/val", "--source",
-                     f"scadc?checkpoint={ckpt[f'fold{k}']}&name=scadc-fold{k}"]) == 0
-    assert main([*data, "--source", f"scadc?checkpoint={ckpt['full']}"]) == 0
-    assert main([*data, "--source", "pick:scadc-fold0,scadc-fold1,scadc?name=scadc-xfit"]) == 0
+                     f"scadc:checkpoint={ckpt[f'fold{k}']},name=scadc-fold{k}"]) == 0
+    assert main([*data, "--source", f"scadc:checkpoint={ckpt['full']}"]) == 0
+    assert main([*data, "--source", "pick:scadc-fold0,scadc-fold1,scadc,name=scadc-xfit"]) == 0
     capsys.readouterr()
     expected = {**dict.fromkeys(d0, "scadc-fold0"), **dict.fromkeys(d1, "scadc-fold1"), **dict.fromkeys(val, "scadc")}
     assert read_picked(layout, "scadc-xfit") == expected

@@ -91,7 +91,7 @@ def test_a_new_record_is_created_once(tmp_path):
     prepare_folder(folder, source, overwrite=False, sharded=True)  # a second shard finds it and checks it
     assert (folder / "source.json").stat().st_ino == first
     with pytest.raises(DepthsegError, match="--shard never replaces"):
-        prepare_folder(folder, build_source("ipbasic?method=multiscale"), overwrite=True, sharded=True)
+        prepare_folder(folder, build_source("ipbasic:method=multiscale"), overwrite=True, sharded=True)
     assert not list(folder.glob(".source.json.*"))
 
 

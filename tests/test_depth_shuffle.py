@@ -58,7 +58,7 @@ def test_shuffle_source_writes_the_partners_maps(shuffled_layout, capsys):
     for fid, partner in partners.items():
         np.testing.assert_array_equal(read_depth_png(layout.depth("shuffle-sgbm", fid)),
                                       read_depth_png(layout.depth("sgbm", partner)))
-    assert build_source("shuffle:sgbm?seed=2").name == "shuffle-sgbm-seed-2"
+    assert build_source("shuffle:sgbm,seed=2").name == "shuffle-sgbm-seed-2"
 
 
 def test_shuffle_refuses_a_split_of_one_drive(tmp_path, capsys):

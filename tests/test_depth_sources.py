@@ -67,7 +67,7 @@ def test_disparity_to_depth_uses_calibration():
 
 def test_sgbm_uses_the_kitti_ocv_sgbm_prefilter_cap():
     assert SGBMParams().matcher().getPreFilterCap() == 63  # the benchmark entry's; OpenCV's default is 0 (= 15)
-    assert build_source("sgbm?pre_filter_cap=15").params.matcher().getPreFilterCap() == 15
+    assert build_source("sgbm:pre_filter_cap=15").params.matcher().getPreFilterCap() == 15
     with pytest.raises(DepthsegError, match="pre_filter_cap must be in 0..63, got 64"):
         SGBMParams(pre_filter_cap=64)
 
@@ -83,21 +83,23 @@ def test_registry_and_specs(tmp_path):
     assert {"sgbm", "ipbasic", "external"} <= set(SOURCES)
     with pytest.raises(DepthsegError, match=r"unknown depth source 'psm'; valid: external, ipbasic, pick, scadc, sgbm"):
         build_source("psm")
-    s = build_source("sgbm?mode=hh&fill=background")
+    s = build_source("sgbm:mode=hh,fill=background")
     assert isinstance(s, SGBMSource) and s.params.mode == "hh" and s.name == "sgbm-mode-hh-fill-background"
     assert build_source("sgbm").name == "sgbm"
     with pytest.raises(DepthsegError, match=r"unknown option\(s\) blocksize .*valid: num_disparities"):
-        build_source("sgbm?blocksize=5")
+        build_source("sgbm:blocksize=5")
     with pytest.raises(DepthsegError, match="mode='x' must be one of 3way, hh, sgbm"):
-        build_source("sgbm?mode=x")
+        build_source("sgbm:mode=x")
     with pytest.raises(DepthsegError, match="multiple of 16"):
-        build_source("sgbm?num_disparities=20")
+        build_source("sgbm:num_disparities=20")
     (tmp_path / "psm net").mkdir()
-    e = build_source(f"external:{tmp_path / 'psm net'}?kind=disparity")
+    e = build_source(f"external:{tmp_path / 'psm net'},kind=disparity")
     assert isinstance(e, ExternalSource) and e.map_kind == "disparity" and e.name == "external-psm_net"
-    assert build_source(f"external:{tmp_path / 'psm net'}?name=psmnet").name == "psmnet"
-    with pytest.raises(DepthsegError, match="external depth folder not found"):
-        build_source(f"external:{tmp_path / 'nope'}")
+    assert build_source(f"external:{tmp_path / 'psm net'},name=psmnet").name == "psmnet"
+    nope = build_source(f"external:{tmp_path / 'nope'}")  # named before the folder exists (run --plan)
+    assert nope.name == "external-nope"
+    with pytest.raises(DepthsegError, match="nope: external depth folder not found"):
+        nope.bind(None)
 
 
 def test_external_round_trip_depth_and_disparity(tmp_path):
@@ -137,14 +139,14 @@ def test_ipbasic_adapter_completes_lidar():
     sparse[20::4, ::3] = 12.0
     frame = _frame(h, w, sparse=sparse)
     before = sparse.copy()
-    for spec in ("ipbasic", "ipbasic?method=multiscale", "ipbasic?extrapolate=0&blur=bilateral"):
+    for spec in ("ipbasic", "ipbasic:method=multiscale", "ipbasic:extrapolate=0,blur=bilateral"):
         out = build_source(spec)(frame)
         assert out.shape == (h, w) and out.dtype == np.float32
         assert (out > 0).mean() > (sparse > 0).mean() * 3
         assert np.abs(out[out > 0] - 12.0).max() < 0.5
         np.testing.assert_array_equal(frame.sparse_depth, before)  # input untouched
-    ms = build_source("ipbasic?method=multiscale")
+    ms = build_source("ipbasic:method=multiscale")
     assert ms.name == "ipbasic-multiscale" and (ms.params.extrapolate, ms.params.blur) == (False, "bilateral")
-    assert build_source("ipbasic?method=multiscale&extrapolate=1").name == "ipbasic-multiscale-extrapolate-true"
+    assert build_source("ipbasic:method=multiscale,extrapolate=1").name == "ipbasic-multiscale-extrapolate-true"
     fast = build_source("ipbasic")
     assert fast.name == "ipbasic" and (fast.params.extrapolate, fast.params.blur) == (True, "gaussian")

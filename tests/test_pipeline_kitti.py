@@ -25,3 +25,14 @@ def test_run_plan_prints_every_stage_with_torchrun_for_trainings(tmp_path, capsy
 def test_run_refuses_an_unknown_config_key(tmp_path, capsys):
     assert main(["run", "--config", "configs/kitti.yaml", "--plan", "paths.nowhere=1"]) == 2
     assert "paths.nowhere" in capsys.readouterr().err
+
+
+def test_plan_names_the_folder_of_an_external_source_that_does_not_exist_yet(tmp_path, capsys):
+    """The stereo maps of a network run elsewhere (PSMNet) are named from the spec: --plan needs no folder."""
+    out, psm = tmp_path / "kitti", tmp_path / "not_yet" / "disp_psmnet"
+    assert main(["run", "--config", "configs/kitti.yaml", "--plan", f"paths.out={out}",
+                 f"stages.stereo=external:{psm},kind=disparity"]) == 0
+    printed = capsys.readouterr().out
+    assert f"depth --data {out}/dc --source external:{psm},kind=disparity" in printed
+    assert "data.stereo=external-disp_psmnet" in printed and "--source external-disp_psmnet" in printed
+    assert not psm.parent.exists()

@@ -172,7 +172,7 @@ def test_scadc_source_writes_depth_and_confidence(tmp_path):
     root = tmp_path / "data"
     ids = make_dataset(root)
     ckpt = _checkpoint(tmp_path, root)
-    source = build_source(f"scadc?checkpoint={ckpt}")
+    source = build_source(f"scadc:checkpoint={ckpt}")
     assert source.name == "scadc" and source.requires == ("sgbm", "ipbasic")
     layout = DatasetLayout(root)
     write_depth_maps(layout, source, ids["val"], progress=False)
@@ -186,7 +186,7 @@ def test_scadc_source_writes_depth_and_confidence(tmp_path):
     assert list(summary) == ["scadc"] and 0 <= summary["scadc"]["mean"] <= 1
     assert (tmp_path / "eval" / "confidence_scadc.png").is_file()
     assert (tmp_path / "eval" / "confidence.json").is_file()
-    named = build_source(f"scadc?checkpoint={ckpt}&lidar=sgbm&name=mine")
+    named = build_source(f"scadc:checkpoint={ckpt},lidar=sgbm,name=mine")
     assert named.name == "mine" and named.requires == ("sgbm", "sgbm")
 
 
@@ -201,7 +201,7 @@ def test_scadc_source_output_is_bounded_by_the_network_around_each_pixel(tmp_pat
     root = tmp_path / "data"
     ids = make_dataset(root)
     ckpt = _checkpoint(tmp_path, root)
-    source = build_source(f"scadc?checkpoint={ckpt}")
+    source = build_source(f"scadc:checkpoint={ckpt}")
     frame = load_frame(DatasetLayout(root), ids["val"][0], inputs=source.requires)
     stereo = frame.inputs["sgbm"].copy()
     stereo[:, W // 2 + 1:] += 40.0  # a far wall right of an edge that falls between the low-resolution pixels
@@ -222,14 +222,16 @@ def test_scadc_source_output_is_bounded_by_the_network_around_each_pixel(tmp_pat
 def test_scadc_source_refusals(tmp_path):
     with pytest.raises(DepthsegError, match="exactly one"):
         build_source("scadc")
-    with pytest.raises(DepthsegError, match="not found"):
-        build_source(f"scadc?official={tmp_path / 'none.pth'}")
+    missing = build_source(f"scadc:official={tmp_path / 'none.pth'}")  # named without its weights (run --plan)
+    assert missing.name == "scadc-official"
+    with pytest.raises(DepthsegError, match="none.pth: official file not found"):
+        missing.bind(None)  # write_depth_maps binds before its first frame
     bad = tmp_path / "bad.pt"
     torch.save({"x": torch.zeros(1)}, bad)
     with pytest.raises(DepthsegError, match="not a depthseg train-depth checkpoint"):
-        build_source(f"scadc?checkpoint={bad}")
+        build_source(f"scadc:checkpoint={bad}").bind(None)
     with pytest.raises(DepthsegError, match="unknown option"):
-        build_source(f"scadc?checkpoint={bad}&sigma=1")
+        build_source(f"scadc:checkpoint={bad},sigma=1")
 
 
 def test_confidence_codec_and_guide_twin():

@@ -1,12 +1,14 @@
 """Compute a depth source's maps for every frame of a dataset: OUT/depth/<source>/<id>.png
 (KITTI depth PNGs, metres * 256, 0 = unknown). Existing maps are kept unless --overwrite.
 
-sources (spec NAME[:ARG][?KEY=VALUE&...]):
+source spec: NAME[:ITEM,ITEM,...], each ITEM KEY=VALUE (a bare VALUE first gives the source's main option: the
+DIR of external, the FOLDER of shuffle, the folders of pick). No character of it is special to bash or zsh: no
+quotes needed. A value holding ',' goes in --source-arg KEY=VALUE (repeatable, verbatim).
   sgbm                      OpenCV SGBM on image_2/image_3 (options: mode=3way|hh|sgbm, fill=none|background,
                             colour=0|1, num_disparities, block_size, ...)
   ipbasic                   IP-Basic completion of velodyne_raw (method=fast|multiscale, extrapolate, blur)
   external:DIR              DIR/<id>.png maps from elsewhere (kind=depth|disparity|auto, name=FOLDER)
-  scadc?checkpoint=PATH     SCADC fusion of two sources' maps (train-depth checkpoint, or official=PATH for the
+  scadc:checkpoint=PATH     SCADC fusion of two sources' maps (train-depth checkpoint, or official=PATH for the
                             released weights; stereo=NAME, lidar=NAME, name=FOLDER); also writes
                             depth/<name>-confidence/ (16-bit PNG, M_lidar = value / 65535)
   shuffle:FOLDER            FOLDER's maps, each frame given another drive's of its split (a control; seed=N)
@@ -15,10 +17,11 @@ sources (spec NAME[:ARG][?KEY=VALUE&...]):
 
 example:
   depthseg depth --data kitti_rgbd --source sgbm --workers 2
-  depthseg depth --data kitti_rgbd --source 'external:psmnet_out?kind=disparity' --name psmnet
+  depthseg depth --data kitti_rgbd --source external:psmnet_out,kind=disparity --name psmnet
   depthseg depth --data kitti_dc --source sgbm --shard $SLURM_ARRAY_TASK_ID/8   # task 1..8 of a job array
-  depthseg depth --data D --split fold_0/val --source 'scadc?checkpoint=F0/checkpoints/last.pt&name=scadc-fold0'
-  depthseg depth --data D --source 'pick:scadc-fold0,scadc-fold1,scadc' --name scadc-xfit
+  depthseg depth --data D --split fold_0/val --source scadc:checkpoint=F0/checkpoints/last.pt,name=scadc-fold0
+  depthseg depth --data D --source pick:scadc-fold0,scadc-fold1,scadc --name scadc-xfit
+  depthseg depth --data D --source external --source-arg dir=/maps/psmnet,v2 --name psmnet
 """
 
 from __future__ import annotations
@@ -30,20 +33,24 @@ from depthseg.data.layout import DatasetLayout, check_split_name
 from depthseg.data.splits import parse_shard, shard_frames
 from depthseg.depth.generate import dataset_frames, write_depth_maps
 from depthseg.depth.registry import build_source
-from depthseg.depth.source import SourceSpec, check_folder_name
-from depthseg.errors import DepthsegError
+from depthseg.depth.source import check_folder_name
 from depthseg.parallel import check_workers
 
-NAMED = ("external", "scadc", "pick")  # the sources that take name=FOLDER, so --name
 HELP = "compute depth maps of a source (sgbm, ipbasic, external:DIR, scadc, shuffle:FOLDER, pick:A,B) for a dataset"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder written by match-raw")
-    p.add_argument("--source", required=True, help="source spec, e.g. sgbm, 'sgbm?mode=hh', external:DIR")
+    p.add_argument("--source", required=True, metavar="SPEC",
+                   help="source spec NAME[:KEY=VALUE,...], e.g. sgbm, sgbm:mode=hh, external:DIR,kind=disparity, "
+                        "scadc:checkpoint=PATH (no quotes needed)")
+    p.add_argument("--source-arg", action="append", default=[], metavar="KEY=VALUE",
+                   help="one more option of the source, taken verbatim (repeatable): for a value holding ',', "
+                        "e.g. --source-arg dir=/maps/a,b")
     p.add_argument("--name", default=None,
-                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-' (external, scadc and pick "
-                        "sources only; default external-<dirname>, scadc, pick-A-B-...)")
+                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-': the option name=FOLDER of "
+                        "the sources that take one (external, scadc, pick; default external-<dirname>, scadc, "
+                        "pick-A-B-...)")
     p.add_argument("--split", default="all",
                    help="frames to process: all (default), train, val, test, or a fold's fold_<k>/train or "
                         "fold_<k>/val (match-raw --folds)")
@@ -58,14 +65,10 @@ def run(args: argparse.Namespace) -> int:
     check_workers(args.workers)
     if args.split != "all":
         check_split_name(args.split)
-    spec = args.source
+    extra = list(args.source_arg)
     if args.name is not None:
-        check_folder_name(args.name)
-        parsed = SourceSpec.parse(spec)
-        if parsed.name not in NAMED:
-            raise DepthsegError(f"--name applies to {', '.join(NAMED)} sources only (got {parsed.name!r})")
-        spec = f"{spec}{'&' if '?' in spec else '?'}name={args.name}"
-    source = build_source(spec)
+        extra.append(f"name={check_folder_name(args.name)}")
+    source = build_source(args.source, extra)
     layout = DatasetLayout(args.data)
     ids = dataset_frames(layout, args.split)
     shard = ""

@@ -51,13 +51,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def resolve_source_name(layout: DatasetLayout, text: str) -> str:
-    """A folder name under DATA/depth/ as given, or the folder of a source spec (``sgbm?mode=hh``)."""
+    """A folder name under DATA/depth/ as given, or the folder of a source spec (``sgbm:mode=hh``)."""
     if (layout.root / "depth" / text).is_dir():
         return text
-    from depthseg.depth.registry import build_source  # the sources (and the stereo matcher) only to name a spec
+    from depthseg.depth.registry import source_folder  # the sources (and the stereo matcher) only to name a spec
 
     try:
-        name = build_source(text).name
+        name = source_folder(text)
     except DepthsegError:
         return text  # evaluate_depth reports the missing folder, listing those that exist
     return name if (layout.root / "depth" / name).is_dir() else text

@@ -1,4 +1,5 @@
-"""``external:DIR``: depth maps computed elsewhere (PSMNet, SSDC, any network), one PNG a frame.
+"""``external:DIR`` (``external:dir=DIR``): depth maps computed elsewhere (PSMNet, SSDC, any network), one PNG a
+frame, e.g. ``external:psmnet_out,kind=disparity``.
 
 Files are matched by frame id: ``DIR/<id>.png``, e.g. ``DIR/000002_10.png``. Two kinds:
 
@@ -10,7 +11,9 @@ Files are matched by frame id: ``DIR/<id>.png``, e.g. ``DIR/000002_10.png``. Two
 
 8-bit PNGs are refused (a map stored in 8 bits has lost its precision), as is a map whose size differs from
 the frame's. The output folder is ``external-<dirname>`` unless ``name=...`` is given (letters, digits, ``.``,
-``_`` and ``-`` only, not ``.`` or ``..``: a folder directly under ``OUT/depth/``).
+``_`` and ``-`` only, not ``.`` or ``..``: a folder directly under ``OUT/depth/``). The folder DIR is checked when
+the maps are written (:meth:`ExternalSource.bind`), not when the source is built, so that its output folder can be
+named before DIR exists. A DIR holding ``,`` is given with ``--source-arg dir=DIR``.
 """
 
 from __future__ import annotations
@@ -47,26 +50,31 @@ class ExternalSource(DepthSource):
     """
 
     kind = "external"
+    main = "dir"
 
     def __init__(self, directory: str | Path, kind: str = "depth", name: str | None = None) -> None:
         self.directory = Path(directory)
         if kind not in KINDS:
             raise DepthsegError(f"external: kind must be one of {', '.join(KINDS)}, got {kind!r}")
-        if not self.directory.is_dir():
-            raise DepthsegError(f"{self.directory}: external depth folder not found")
         self.map_kind = resolve_kind(self.directory, kind)
         default = "external-" + re.sub(r"[^A-Za-z0-9._-]+", "_", self.directory.resolve().name)
         self._name = check_folder_name(name, "external: name") if name else default
 
     @classmethod
     def from_spec(cls, spec: SourceSpec) -> ExternalSource:
-        if not spec.arg:
-            raise DepthsegError(f"source {spec.text!r}: give the folder, e.g. external:/maps/psmnet")
         opts = Options(spec)
+        directory = opts.get("dir", "", str)
         kind = opts.get("kind", "depth", str, KINDS)
         name = opts.get("name", "", str) or None
         opts.done()
-        return cls(spec.arg, kind=kind, name=name)
+        if not directory:
+            raise DepthsegError(f"source {spec.text!r}: give the folder, e.g. external:/maps/psmnet")
+        return cls(directory, kind=kind, name=name)
+
+    def bind(self, layout: Any) -> None:
+        """Check that the folder exists."""
+        if not self.directory.is_dir():
+            raise DepthsegError(f"{self.directory}: external depth folder not found")
 
     @property
     def name(self) -> str:

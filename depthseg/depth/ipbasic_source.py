@@ -65,8 +65,6 @@ class IPBasicSource(DepthSource):
 
     @classmethod
     def from_spec(cls, spec: SourceSpec) -> IPBasicSource:
-        if spec.arg is not None:
-            raise DepthsegError(f"source {spec.text!r}: ipbasic takes no ':ARG'")
         opts = Options(spec)
         method = opts.get("method", IPBasicParams.method, str, METHODS)
         d = IPBasicParams(method=method, **PRESETS[method])

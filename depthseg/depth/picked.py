@@ -1,5 +1,5 @@
-"""``pick:A,B,...``: one folder of maps assembled from several, each frame's map taken from the first listed folder
-that holds one (cross-fitted depth).
+"""``pick:A,B,...`` (``pick:from=A,from=B,...``): one folder of maps assembled from several, each frame's map taken
+from the first listed folder that holds one (cross-fitted depth).
 
 Cross-fitting: a segmenter trained on SCADC depth of its training frames should get depth as good as that of the
 frames it is scored on. A SCADC trained on those very frames gives them in-sample depth, better than the held-out
@@ -7,13 +7,14 @@ frames get, and the segmenter learns to trust depth more than it should. With a 
 partitions the training drives; fold k's SCADC trains on ``fold_<k>/train`` (every training drive but fold k's) and
 writes the maps of ``fold_<k>/val``; the SCADC trained on all of ``train`` writes those of every frame; then::
 
-    pick:scadc-fold0,scadc-fold1,scadc?name=scadc-xfit
+    pick:scadc-fold0,scadc-fold1,scadc,name=scadc-xfit
 
 takes each training frame's map from the model that did not train on its drive, and every val and test frame's
 from the full model, into ``depth/scadc-xfit/``.
 
-Spec: ``pick:A,B,...`` names folders under ``depth/``, the first that holds a frame's map giving it; ``name=FOLDER``
-(or ``depthseg depth --name``) names the output folder, by default ``pick-A-B-...``. The source ``requires`` no
+Spec: ``pick:A,B,...`` names folders under ``depth/`` (each bare value adds one to the list option ``from``), the
+first that holds a frame's map giving it; ``name=FOLDER`` (or ``depthseg depth --name``), after the folders, names
+the output folder, by default ``pick-A-B-...``. The source ``requires`` no
 folder (that would demand every frame of every folder): :meth:`PickSource.bind` checks that the folders exist and
 :meth:`PickSource.plan`, before the first map, that one of them holds each frame's map; a frame none holds is an
 error naming the frame and the folders.
@@ -78,6 +79,7 @@ class PickSource(DepthSource):
     """
 
     kind = "pick"
+    main = "from"
 
     def __init__(self, folders: Sequence[str], name: str | None = None) -> None:
         if not folders:
@@ -95,15 +97,13 @@ class PickSource(DepthSource):
 
     @classmethod
     def from_spec(cls, spec: SourceSpec) -> PickSource:
-        if not spec.arg:
-            raise DepthsegError(f"source {spec.text!r}: name the folders to pick from, e.g. "
-                                f"pick:scadc-fold0,scadc-fold1,scadc")
-        folders = [f.strip() for f in spec.arg.split(",")]
-        if not all(folders):
-            raise DepthsegError(f"source {spec.text!r}: an empty folder name in {spec.arg!r}")
         opts = Options(spec)
+        folders = opts.get_list("from")
         name = opts.get("name", "", str) or None
         opts.done()
+        if not folders:
+            raise DepthsegError(f"source {spec.text!r}: name the folders to pick from, e.g. "
+                                f"pick:scadc-fold0,scadc-fold1,scadc")
         return cls(folders, name=name)
 
     @property

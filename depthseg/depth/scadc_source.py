@@ -2,13 +2,15 @@
 
 Specs::
 
-    scadc?checkpoint=runs/scadc/checkpoints/last.pt     a depthseg train-depth checkpoint
-    scadc?official=latest_net_SCADCNet.pth             the released official state_dict
+    scadc:checkpoint=runs/scadc/checkpoints/last.pt     a depthseg train-depth checkpoint
+    scadc:official=latest_net_SCADCNet.pth             the released official state_dict
 
 Options: ``stereo=NAME`` and ``lidar=NAME`` (the input folders under ``depth/``; a checkpoint's defaults are its
 config's ``data.stereo`` / ``data.lidar``, the official weights' are ``sgbm`` / ``ipbasic``), ``name=FOLDER`` (the
 output folder; default ``scadc``, or ``scadc-official``). The source ``requires`` both input folders, so
-``depthseg depth`` checks that their maps exist before it starts.
+``depthseg depth`` checks that their maps exist before it starts. The weights are read when the maps are written
+(:meth:`ScadcSource.bind`, or the first look at :attr:`ScadcSource.requires`), not when the source is built: its
+folder name needs no checkpoint.
 
 A checkpoint trained on resized frames (``data.resize``) runs at that size: the inputs are resized with nearest
 neighbours, and the outputs brought back to the frame's size bilinearly. For residual heads the fusion is then
@@ -28,6 +30,7 @@ Besides ``depth/<name>/<id>.png`` the source writes the lidar confidence M_lidar
 from __future__ import annotations
 
 import hashlib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -84,6 +87,19 @@ def _load(kind: str, path: Path):
     return model.eval().optimize_for_inference(), state["config"]
 
 
+@dataclass(frozen=True)
+class ScadcSettings:
+    """What a SCADC source reads from its weights: its inputs and how the network runs (see the module doc)."""
+
+    stereo: str
+    lidar: str
+    resize: tuple[int, int]
+    max_input_depth: float
+    residual: bool
+    fill_holes: bool
+    sha256: str
+
+
 class ScadcSource(DepthSource):
     """SCADC over ``frame.inputs[stereo]``, ``frame.inputs[lidar]`` and the frame's sparse lidar."""
 
@@ -92,25 +108,16 @@ class ScadcSource(DepthSource):
     def __init__(self, weights: str, kind: str, stereo: str | None = None, lidar: str | None = None,
                  name: str | None = None) -> None:
         self.weights, self.weights_kind = str(weights), kind
-        _, config = _load(kind, Path(weights))  # fail at construction, not at the first frame
-        data = (config or {}).get("data", {})
-        self.stereo = check_folder_name(stereo or data.get("stereo", "sgbm"), "scadc option stereo")
-        self.lidar = check_folder_name(lidar or data.get("lidar", "ipbasic"), "scadc option lidar")
-        self.resize = tuple(int(v) for v in data.get("resize", (0, 0)))
-        self.max_input_depth = float(data.get("max_input_depth", 0.0))
-        self.residual = bool((config or {}).get("model", {}).get("residual_heads", False))
-        self.fill_holes = bool((config or {}).get("model", {}).get("fill_holes", False))
+        self._stereo = check_folder_name(stereo, "scadc option stereo") if stereo else None
+        self._lidar = check_folder_name(lidar, "scadc option lidar") if lidar else None
         self._name = check_folder_name(name or ("scadc-official" if kind == "official" else "scadc"),
                                        "scadc option name")
-        self.requires = (self.stereo, self.lidar)
-        self._sha = _sha256(Path(weights))
+        self._settings: ScadcSettings | None = None
         self._net = None
         self._last: tuple[str, np.ndarray] | None = None
 
     @classmethod
     def from_spec(cls, spec: SourceSpec) -> ScadcSource:
-        if spec.arg is not None:
-            raise DepthsegError(f"source {spec.text!r}: scadc takes no ':ARG' (use ?checkpoint=PATH or ?official=PATH)")
         opts = Options(spec)
         checkpoint = opts.get("checkpoint", "", str)
         official = opts.get("official", "", str)
@@ -125,6 +132,35 @@ class ScadcSource(DepthSource):
     def __getstate__(self) -> dict[str, Any]:  # worker processes load the network themselves
         return {**self.__dict__, "_net": None, "_last": None}
 
+    def settings(self) -> ScadcSettings:
+        """The settings of the weights (read, and the network loaded, on the first call).
+
+        Raises:
+            DepthsegError: the weights file is missing or not SCADC weights of its kind.
+        """
+        if self._settings is None:
+            net, config = _load(self.weights_kind, Path(self.weights))
+            data = (config or {}).get("data", {})
+            model = (config or {}).get("model", {})
+            self._settings = ScadcSettings(
+                stereo=self._stereo or check_folder_name(data.get("stereo", "sgbm"), "checkpoint data.stereo"),
+                lidar=self._lidar or check_folder_name(data.get("lidar", "ipbasic"), "checkpoint data.lidar"),
+                resize=tuple(int(v) for v in data.get("resize", (0, 0))),
+                max_input_depth=float(data.get("max_input_depth", 0.0)),
+                residual=bool(model.get("residual_heads", False)), fill_holes=bool(model.get("fill_holes", False)),
+                sha256=_sha256(Path(self.weights)))
+            self._net = net
+        return self._settings
+
+    def bind(self, layout: Any) -> None:
+        """Read the weights, so that a bad file stops the run before its first frame."""
+        self.settings()
+
+    @property
+    def requires(self) -> tuple[str, ...]:  # type: ignore[override]
+        s = self.settings()
+        return (s.stereo, s.lidar)
+
     @property
     def name(self) -> str:
         return self._name
@@ -134,8 +170,9 @@ class ScadcSource(DepthSource):
         return True
 
     def config(self) -> dict[str, Any]:
-        return {"kind": self.kind, self.weights_kind: self.weights, "sha256": self._sha, "stereo": self.stereo,
-                "lidar": self.lidar}
+        s = self.settings()
+        return {"kind": self.kind, self.weights_kind: self.weights, "sha256": s.sha256, "stereo": s.stereo,
+                "lidar": s.lidar}
 
     def _network(self):
         if self._net is None:
@@ -145,17 +182,18 @@ class ScadcSource(DepthSource):
     def compute(self, frame: Frame) -> np.ndarray:
         import torch
 
-        stereo, lidar = (np.asarray(frame.inputs[n], np.float32) for n in (self.stereo, self.lidar))
+        s = self.settings()
+        stereo, lidar = (np.asarray(frame.inputs[n], np.float32) for n in (s.stereo, s.lidar))
         sparse = np.asarray(frame.sparse_depth, np.float32)
-        if self.max_input_depth > 0:
-            stereo = np.where(stereo > self.max_input_depth, np.float32(0), stereo)
-            lidar = np.where(lidar > self.max_input_depth, np.float32(0), lidar)
-        if self.fill_holes:  # as the network does, so that the full-size fusion below agrees
+        if s.max_input_depth > 0:
+            stereo = np.where(stereo > s.max_input_depth, np.float32(0), stereo)
+            lidar = np.where(lidar > s.max_input_depth, np.float32(0), lidar)
+        if s.fill_holes:  # as the network does, so that the full-size fusion below agrees
             from scadc import fill_holes
 
             stereo, lidar = (t.numpy() for t in fill_holes(torch.from_numpy(stereo), torch.from_numpy(lidar)))
         H, W = frame.shape
-        rh, rw = self.resize if all(self.resize) else (H, W)
+        rh, rw = s.resize if all(s.resize) else (H, W)
         small = [cv2.resize(m, (rw, rh), interpolation=cv2.INTER_NEAREST) if (rh, rw) != (H, W) else m
                  for m in (stereo, lidar, sparse)]
         x = [torch.from_numpy(np.ascontiguousarray(m))[None, None] for m in small]
@@ -165,7 +203,7 @@ class ScadcSource(DepthSource):
         if (rh, rw) != (H, W):
             up = lambda a: cv2.resize(a, (W, H), interpolation=cv2.INTER_LINEAR)  # noqa: E731
             conf = np.clip(up(conf), 0.0, 1.0)
-            if self.residual:
+            if s.residual:
                 full = (1.0 - conf) * stereo + conf * lidar + up(depth - fused)
                 # bounded by the network's own output around each pixel: at an edge the upsampled correction of one
                 # side would otherwise land on the other (a -40 m correction on an 18 m wall gives 0 m)

@@ -1,4 +1,5 @@
-"""``shuffle:FOLDER``: another source's maps, each frame given the map of a frame from another drive (a control).
+"""``shuffle:FOLDER`` (``shuffle:folder=FOLDER``): another source's maps, each frame given the map of a frame from
+another drive (a control).
 
 A depth map that does not belong to its image keeps everything a depth input brings apart from its content:
 the statistics of the depth (ranges, holes, the road's gradient), the extra encoder and the training it gets. An
@@ -8,7 +9,7 @@ between it and the same model on the true maps is what the depth's correspondenc
 Spec::
 
     shuffle:scadc               the maps of depth/scadc/, shuffled across drives, into depth/shuffle-scadc/
-    shuffle:scadc?seed=1        another draw (folder shuffle-scadc-seed-1)
+    shuffle:scadc,seed=1        another draw (folder shuffle-scadc-seed-1)
 
 The partner of a frame is drawn within its own split (``train``, ``val``, ``test``: no held-out frame's map
 enters training, and no training map enters scoring) and always from another drive: the split's drives are
@@ -79,6 +80,7 @@ class ShuffledSource(DepthSource):
     """
 
     kind = "shuffle"
+    main = "folder"
 
     def __init__(self, folder: str, seed: int = 0) -> None:
         self.folder = check_folder_name(folder, "shuffle: folder")
@@ -89,12 +91,13 @@ class ShuffledSource(DepthSource):
 
     @classmethod
     def from_spec(cls, spec: SourceSpec) -> ShuffledSource:
-        if not spec.arg:
-            raise DepthsegError(f"source {spec.text!r}: name the maps to shuffle, e.g. shuffle:scadc")
         opts = Options(spec)
+        folder = opts.get("folder", "", str)
         seed = opts.get("seed", 0, int)
         opts.done()
-        return cls(spec.arg, seed=seed)
+        if not folder:
+            raise DepthsegError(f"source {spec.text!r}: name the maps to shuffle, e.g. shuffle:scadc")
+        return cls(folder, seed=seed)
 
     @property
     def name(self) -> str:

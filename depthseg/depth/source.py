@@ -1,12 +1,14 @@
-"""The depth-source interface: a frame in, a metric depth map out (0 = unknown), and the source spec syntax.
+"""The depth-source interface: a frame in, a metric depth map out (0 = unknown), and a parsed source spec.
 
-A source is named on the command line by a *spec*::
+A source is named on the command line by a *spec*, ``NAME[:ITEM,ITEM...]`` with ``KEY=VALUE`` items (the grammar
+and its parser: :mod:`depthseg.depth.registry`), e.g. ``sgbm``, ``sgbm:mode=hh``, ``ipbasic:method=multiscale``,
+``external:/maps/psmnet,kind=disparity``. ``NAME`` picks the class from :data:`depthseg.depth.registry.SOURCES`;
+its :meth:`DepthSource.from_spec` reads the options through :class:`Options`, which refuses unknown keys,
+naming the valid ones.
 
-    NAME[:ARG][?KEY=VALUE[&KEY=VALUE...]]
-
-e.g. ``sgbm``, ``sgbm?mode=hh``, ``ipbasic?method=multiscale``, ``external:/maps/psmnet?kind=disparity``.
-``NAME`` picks the class from :data:`depthseg.depth.registry.SOURCES`; ``ARG`` and the options go to its
-:meth:`DepthSource.from_spec`. Unknown option keys are refused, naming the valid ones.
+Building a source reads no file: a source checks what it needs on disk (an external folder, a checkpoint) in
+:meth:`DepthSource.bind`, so its folder name (:attr:`DepthSource.name`) is known before any input exists
+(``depthseg run --plan``).
 
 Sources that build on other sources (SCADC fuses a stereo map with a lidar-completion map) list the output
 folders they read in :attr:`DepthSource.requires`; :func:`depthseg.depth.generate.write_depth_maps` checks that
@@ -17,7 +19,9 @@ and :meth:`DepthSource.plan`.
 
 from __future__ import annotations
 
+import dataclasses
 import re
+import typing
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -31,6 +35,7 @@ from depthseg.errors import DepthsegError
 T = TypeVar("T")
 
 FOLDER_NAME = re.compile(r"[A-Za-z0-9._-]+")
+_REQUIRED = object()
 
 
 def check_folder_name(name: str, what: str = "--name") -> str:
@@ -46,60 +51,103 @@ def check_folder_name(name: str, what: str = "--name") -> str:
 
 @dataclass(frozen=True)
 class SourceSpec:
-    """A parsed source spec: ``NAME[:ARG][?KEY=VALUE&...]``."""
+    """A parsed source spec (:func:`depthseg.depth.registry.parse_spec` writes it).
+
+    Attributes:
+        name: the source's registry name.
+        params: ``(key, value)`` pairs in the order given: a bare value keyed by the source's :attr:`DepthSource.main`
+            option, ``--source-arg`` pairs after the spec's own; a key repeats only for a list option.
+        text: the spec as the user wrote it (for messages).
+    """
 
     name: str
-    arg: str | None
-    options: dict[str, str]
+    params: tuple[tuple[str, str], ...]
     text: str
-
-    @classmethod
-    def parse(cls, text: str) -> SourceSpec:
-        base, _, query = text.partition("?")
-        name, sep, arg = base.partition(":")
-        options: dict[str, str] = {}
-        for item in filter(None, query.split("&")):
-            key, eq, value = item.partition("=")
-            if not eq or not key:
-                raise DepthsegError(f"source {text!r}: option {item!r} is not KEY=VALUE")
-            if key in options:
-                raise DepthsegError(f"source {text!r}: option {key!r} given twice")
-            options[key] = value
-        if not name:
-            raise DepthsegError(f"source {text!r}: no source name")
-        return cls(name=name, arg=arg if sep else None, options=options, text=text)
 
 
 class Options:
-    """Typed access to a spec's options that refuses keys nobody read (call :meth:`done` last)."""
+    """Typed access to a spec's options that refuses keys nobody read (call :meth:`done` last, or use :meth:`fill`).
+
+    A key given twice is refused, except for a list option (:meth:`get_list`).
+    """
+
+    #: the ``default`` of :meth:`get` for an option that must be given
+    REQUIRED: ClassVar[Any] = _REQUIRED
 
     def __init__(self, spec: SourceSpec) -> None:
         self.spec = spec
-        self._left = dict(spec.options)
+        self._left: dict[str, list[str]] = {}
+        for key, value in spec.params:
+            self._left.setdefault(key, []).append(value)
         self._known: list[str] = []
+
+    def _error(self, message: str) -> DepthsegError:
+        return DepthsegError(f"source {self.spec.text!r}: {message}")
 
     def get(self, key: str, default: T, convert: Callable[[str], T] | None = None,
             choices: tuple[T, ...] | None = None) -> T:
+        """The option ``key`` converted (by ``convert``, else the default's type), or ``default`` when absent.
+
+        Pass ``default=Options.REQUIRED`` (with ``convert``) for an option that must be given.
+        """
         self._known.append(key)
         if key not in self._left:
+            if default is _REQUIRED:
+                raise self._error(f"give {key}=...")
             return default
-        raw = self._left.pop(key)
-        conv = convert or type(default)
+        values = self._left.pop(key)
+        if len(values) > 1:
+            raise self._error(f"option {key!r} given twice")
+        return self._convert(key, values[0], convert or type(default), choices)
+
+    def get_list(self, key: str, convert: Callable[[str], T] = str) -> list[T]:
+        """Every value of the list option ``key`` (``key=A,key=B``, or bare values of the main option), in order."""
+        self._known.append(key)
+        return [self._convert(key, v, convert, None) for v in self._left.pop(key, [])]
+
+    def _convert(self, key: str, raw: str, conv: Callable[[str], T], choices: tuple[T, ...] | None) -> T:
         try:
             value = conv(raw)
         except ValueError:
-            raise DepthsegError(f"source {self.spec.text!r}: option {key}={raw!r} is not a valid "
-                                f"{getattr(conv, '__name__', 'value')}") from None
+            raise self._error(f"option {key}={raw!r} is not a valid {getattr(conv, '__name__', 'value')}") from None
         if choices is not None and value not in choices:
-            raise DepthsegError(f"source {self.spec.text!r}: option {key}={raw!r} must be one of "
-                                f"{', '.join(map(str, choices))}")
+            raise self._error(f"option {key}={raw!r} must be one of {', '.join(map(str, choices))}")
         return value
 
+    def fill(self, params: type[T], choices: dict[str, tuple[Any, ...]] | None = None) -> T:
+        """The frozen dataclass ``params`` filled from the spec, one option a field, then :meth:`done`.
+
+        A field's type converts its option (``str``, ``int``, ``float``; ``bool`` as :func:`parse_bool`;
+        ``tuple[str, ...]`` a list option); a field without a default is a required option; ``choices`` maps a
+        field to its allowed values. A source with key=value options is then built in one line::
+
+            @classmethod
+            def from_spec(cls, spec):
+                return cls(Options(spec).fill(MyParams, choices={"mode": MODES}))
+        """
+        hints = typing.get_type_hints(params)
+        values: dict[str, Any] = {}
+        for f in dataclasses.fields(params):
+            tp = hints[f.name]
+            if typing.get_origin(tp) is tuple:
+                given = self.get_list(f.name, typing.get_args(tp)[0])
+                if given:
+                    values[f.name] = tuple(given)
+                elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                    raise self._error(f"give {f.name}=...")
+                continue
+            default = f.default if f.default is not dataclasses.MISSING else _REQUIRED
+            conv = parse_bool if tp is bool else tp
+            values[f.name] = self.get(f.name, default, conv, (choices or {}).get(f.name))
+        self.done()
+        return params(**values)
+
     def done(self) -> None:
+        """Refuse the options no :meth:`get` asked for, naming the valid ones."""
         if self._left:
             valid = ", ".join(self._known) or "none"
-            raise DepthsegError(f"source {self.spec.text!r}: unknown option(s) {', '.join(self._left)} "
-                                f"(valid: {valid})")
+            raise self._error(f"unknown option(s) {', '.join(self._left)} (valid: {valid})")
+
 
 
 def parse_bool(text: str) -> bool:
@@ -119,22 +167,27 @@ class DepthSource(ABC):
     """A producer of metric depth maps, one frame at a time.
 
     Subclasses set :attr:`kind` (their registry name), implement :meth:`from_spec` and :meth:`compute`, and may
-    set :attr:`requires` (names of other sources' output folders the frame must carry in ``frame.inputs``).
-    Instances must be picklable (plain attributes): ``--workers`` sends them to worker processes.
+    set :attr:`main` (the option a bare spec value stands for) and :attr:`requires` (names of other sources'
+    output folders the frame must carry in ``frame.inputs``). Instances must be picklable (plain attributes):
+    ``--workers`` sends them to worker processes.
     """
 
     kind: ClassVar[str]
+    #: the option a bare value of the spec gives (``external:DIR`` is ``external:dir=DIR``); None: options only
+    main: ClassVar[str | None] = None
     requires: tuple[str, ...] = ()
 
     @classmethod
     @abstractmethod
     def from_spec(cls, spec: SourceSpec) -> DepthSource:
-        """Build the source from a parsed spec (ARG and options); raise DepthsegError on a bad one."""
+        """Build the source from a parsed spec (read its options with :class:`Options`); raise DepthsegError on a
+        bad one. Read no file here (see the module doc): check inputs in :meth:`bind`."""
 
     @property
     @abstractmethod
     def name(self) -> str:
-        """Output folder name under ``OUT/depth/``; distinct settings give distinct names."""
+        """Output folder name under ``OUT/depth/``; distinct settings give distinct names. Known from the spec
+        alone: no file is read to name the folder."""
 
     @property
     def needs_right_image(self) -> bool:
@@ -159,8 +212,13 @@ class DepthSource(ABC):
         return {"kind": self.kind}
 
     def bind(self, layout: Any) -> None:
-        """Read what the source needs of the whole dataset before the first frame (the shuffle control: its
-        splits and drives); called by :func:`depthseg.depth.generate.write_depth_maps`. Nothing by default."""
+        """Check and read what the source needs before the first frame (an external folder, a checkpoint; the
+        shuffle control: the dataset's splits and drives); called by
+        :func:`depthseg.depth.generate.write_depth_maps` before it looks at :attr:`requires`. Nothing by default.
+
+        Raises:
+            DepthsegError: a missing or unreadable input, naming the file.
+        """
         return None
 
     def plan(self, layout: Any, frame_ids: Sequence[str]) -> None:

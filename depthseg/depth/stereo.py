@@ -27,14 +27,14 @@ submitted maps dense (a run of rows without any match, which the devkit leaves e
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import cv2
 import numpy as np
 
 from depthseg.depth.frame import Frame
-from depthseg.depth.source import DepthSource, Options, SourceSpec, option_suffix, parse_bool
+from depthseg.depth.source import DepthSource, Options, SourceSpec, option_suffix
 from depthseg.errors import DepthsegError
 from depthseg.geometry.disparity import disparity_to_depth
 
@@ -157,7 +157,7 @@ def fill_background(disp: np.ndarray) -> np.ndarray:
 
 
 class SGBMSource(DepthSource):
-    """``sgbm[?key=value...]``: any :class:`SGBMParams` field as an option, e.g. ``sgbm?mode=hh&fill=background``."""
+    """``sgbm[:key=value,...]``: any :class:`SGBMParams` field as an option, e.g. ``sgbm:mode=hh,fill=background``."""
 
     kind = "sgbm"
 
@@ -166,18 +166,7 @@ class SGBMSource(DepthSource):
 
     @classmethod
     def from_spec(cls, spec: SourceSpec) -> SGBMSource:
-        if spec.arg is not None:
-            raise DepthsegError(f"source {spec.text!r}: sgbm takes no ':ARG'")
-        opts = Options(spec)
-        defaults = SGBMParams()
-        values = {}
-        for f in fields(SGBMParams):
-            d = getattr(defaults, f.name)
-            conv = parse_bool if isinstance(d, bool) else type(d)
-            choices = tuple(MODES) if f.name == "mode" else FILLS if f.name == "fill" else None
-            values[f.name] = opts.get(f.name, d, conv, choices)
-        opts.done()
-        return cls(SGBMParams(**values))
+        return cls(Options(spec).fill(SGBMParams, choices={"mode": tuple(MODES), "fill": FILLS}))
 
     @property
     def name(self) -> str:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from depthseg.depth.registry import source_argv
 from depthseg.pipeline.stages import Stage
 
 #: the shipped configs (the repository's configs/ folder)
@@ -159,7 +160,7 @@ def _scadc_stages(out: Path, preset: DemoPreset, seed: int) -> list[Stage]:
     def depth(name: str, run: Path, folder: str, *extra: str, what: str, after: tuple[str, ...]) -> Stage:
         ckpt = run / "checkpoints" / "last.pt"
         # one process: the network runs on torch's own threads (worker processes would each start torch)
-        return Stage(name, ("depth", "--data", d, "--source", f"scadc?checkpoint={ckpt}&name={folder}",
+        return Stage(name, ("depth", "--data", d, *source_argv("scadc", checkpoint=str(ckpt), name=folder),
                             "--workers", "1", *extra),
                      outputs=(data / "depth" / folder, data / "depth" / f"{folder}-confidence"), after=after,
                      continues=True, what=what)
@@ -180,7 +181,7 @@ def _scadc_stages(out: Path, preset: DemoPreset, seed: int) -> list[Stage]:
                                      f"their drives", after=(f"train-scadc-fold{k}",)))
             picks.append(f"scadc-fold{k}")
         stages.append(Stage("depth-scadc-xfit", (
-            "depth", "--data", d, "--source", f"pick:{','.join(picks)},scadc?name={folders['scadc']}"),
+            "depth", "--data", d, "--source", f"pick:{','.join(picks)},scadc,name={folders['scadc']}"),
             outputs=(data / "depth" / folders["scadc"], data / "depth" / f"{folders['scadc']}-confidence"),
             after=("depth-scadc", *(f"depth-scadc-fold{k}" for k in range(preset.crossfit))), continues=True,
             what="cross-fitted SCADC depth: training frames out of fold, val and test from the full SCADC"))

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from depthseg.depth.registry import source_argv, source_folder
 from depthseg.pipeline.demo import CONFIGS
 from depthseg.pipeline.stages import Stage
 
@@ -50,7 +51,9 @@ class KittiStages:
     """The ``stages:`` section: depth sources and training configs (paths relative to the shipped configs/).
 
     Attributes:
-        stereo, lidar: depth source specs SCADC fuses (``sgbm``, ``ipbasic``, ``external:DIR?kind=disparity``...).
+        stereo, lidar: depth source specs SCADC fuses (``sgbm``, ``ipbasic``, ``external:DIR,kind=disparity``...;
+            the grammar of :mod:`depthseg.depth.registry`); their folders are named from the spec alone, so
+            ``--plan`` needs none of their inputs.
         scadc, adapnet_rgb, adapnet_depth, ssma: configs of the trainings.
         adapnet_rgb_cityscapes, adapnet_depth_cityscapes: pretraining configs (with ``paths.cityscapes``).
         seeds: training seeds of the segmenters.
@@ -88,18 +91,11 @@ def _config(name: str) -> str:
     return str(path if path.is_absolute() or path.exists() else CONFIGS / name)
 
 
-def _folder(spec: str) -> str:
-    """The folder a depth source writes (``depthseg.depth.registry``'s naming)."""
-    from depthseg.depth.registry import build_source
-
-    return build_source(spec).name
-
-
 def kitti_stages(cfg: KittiRunConfig) -> list[Stage]:
     p, st, workers = cfg.paths, cfg.stages, str(cfg.launch.workers)
     out = Path(p.out)
     sem, dc, train, evals = out / "semantics", out / "dc", out / "train", out / "eval"
-    stereo, lidar = _folder(st.stereo), _folder(st.lidar)
+    stereo, lidar = source_folder(st.stereo), source_folder(st.lidar)
     stages = [
         Stage("match-raw", ("match-raw", "--semantics", p.semantics, "--raw", p.raw, "--mapping", p.mapping,
                             "--out", str(sem), "--depth-annotated", p.depth_annotated, "--split-by", "dc",
@@ -120,8 +116,9 @@ def kitti_stages(cfg: KittiRunConfig) -> list[Stage]:
                               f"data.stereo={stereo}", f"data.lidar={lidar}", f"train.output_dir={scadc_run}"),
               outputs=(scadc_run,), after=(f"depth-{stereo}-dc", f"depth-{lidar}-dc"), training=True,
               continues=True, what="SCADC on Depth Completion's training drives"),
-        Stage("depth-scadc-semantics", ("depth", "--data", str(sem), "--source",
-                                        f"scadc?checkpoint={scadc_run / 'checkpoints' / 'last.pt'}", "--workers", "1"),
+        Stage("depth-scadc-semantics", ("depth", "--data", str(sem),
+                                        *source_argv("scadc", checkpoint=str(scadc_run / "checkpoints" / "last.pt")),
+                                        "--workers", "1"),
               outputs=(sem / "depth" / "scadc", sem / "depth" / "scadc-confidence"),
               after=("train-scadc", f"depth-{stereo}-semantics", f"depth-{lidar}-semantics"), continues=True),
         Stage("evaluate-depth", ("evaluate-depth", "--data", str(sem), "--source", stereo, "--source", lidar,
