@@ -82,8 +82,8 @@ fusion:
 joint:                       # stage 3 (model.arch: scadc_ssma) only
   scadc_checkpoint: ""
   ssma_checkpoint: ""
-  stereo_source: sgbm
-  lidar_source: ipbasic
+  stereo: sgbm
+  lidar: ipbasic
   depth_target: dense
   depth_loss_weight: 0.1
   scadc:                     # the released SCADC architecture

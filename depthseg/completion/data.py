@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from depthseg.completion.inputs import DEFAULT_LIDAR, DEFAULT_STEREO
 from depthseg.data.layout import DatasetLayout
 from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError
@@ -50,7 +51,7 @@ class ScadcDataConfig:
 
     Attributes:
         root: the dataset folder (a ``match-raw`` or ``import-dc`` output with ``depth/<stereo>``, ``depth/<lidar>``).
-        stereo, lidar: folder names under ``depth/`` of the two input maps (e.g. ``sgbm``, ``ipbasic``).
+        stereo, lidar: folder names under ``depth/`` of the two input maps (:mod:`depthseg.completion.inputs`).
         target: ``groundtruth`` (KITTI Depth Completion, the released training) or ``dense`` (full-frame).
         train_split, val_split: split names (``splits/<name>.txt``); an empty val_split turns validation off.
         resize: ``[H, W]`` every frame is first resized to (nearest), ``[0, 0]`` = off.
@@ -67,8 +68,8 @@ class ScadcDataConfig:
     """
 
     root: str = "data/kitti_dc"
-    stereo: str = "psmnet"
-    lidar: str = "ssdc"
+    stereo: str = DEFAULT_STEREO
+    lidar: str = DEFAULT_LIDAR
     target: Literal["groundtruth", "dense"] = "groundtruth"
     train_split: str = "train"
     val_split: str = "val"

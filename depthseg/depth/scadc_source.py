@@ -6,7 +6,8 @@ Specs::
     scadc:official=latest_net_SCADCNet.pth             the released official state_dict
 
 Options: ``stereo=NAME`` and ``lidar=NAME`` (the input folders under ``depth/``; a checkpoint's defaults are its
-config's ``data.stereo`` / ``data.lidar``, the official weights' are ``sgbm`` / ``ipbasic``), ``name=FOLDER`` (the
+config's ``data.stereo`` / ``data.lidar``, the official weights' those of :mod:`depthseg.completion.inputs`,
+``sgbm`` / ``ipbasic``), ``name=FOLDER`` (the
 output folder; default ``scadc``, or ``scadc-official``). The source ``requires`` both input folders, so
 ``depthseg depth`` checks that their maps exist before it starts. The weights are read when the maps are written
 (:meth:`ScadcSource.bind`, or the first look at :attr:`ScadcSource.requires`), not when the source is built: its
@@ -37,6 +38,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from depthseg.completion.inputs import DEFAULT_LIDAR, DEFAULT_STEREO
 from depthseg.data.layout import DatasetLayout
 from depthseg.depth.frame import Frame
 from depthseg.depth.source import DepthSource, Options, SourceSpec, check_folder_name
@@ -143,8 +145,8 @@ class ScadcSource(DepthSource):
             data = (config or {}).get("data", {})
             model = (config or {}).get("model", {})
             self._settings = ScadcSettings(
-                stereo=self._stereo or check_folder_name(data.get("stereo", "sgbm"), "checkpoint data.stereo"),
-                lidar=self._lidar or check_folder_name(data.get("lidar", "ipbasic"), "checkpoint data.lidar"),
+                stereo=self._stereo or check_folder_name(data.get("stereo", DEFAULT_STEREO), "checkpoint data.stereo"),
+                lidar=self._lidar or check_folder_name(data.get("lidar", DEFAULT_LIDAR), "checkpoint data.lidar"),
                 resize=tuple(int(v) for v in data.get("resize", (0, 0))),
                 max_input_depth=float(data.get("max_input_depth", 0.0)),
                 residual=bool(model.get("residual_heads", False)), fill_holes=bool(model.get("fill_holes", False)),

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from depthseg.completion.inputs import DEFAULT_LIDAR, DEFAULT_STEREO
 from depthseg.depth.registry import source_argv, source_folder
 from depthseg.pipeline.demo import CONFIGS
 from depthseg.pipeline.stages import Stage
@@ -59,8 +60,8 @@ class KittiStages:
         seeds: training seeds of the segmenters.
     """
 
-    stereo: str = "sgbm"
-    lidar: str = "ipbasic"
+    stereo: str = DEFAULT_STEREO
+    lidar: str = DEFAULT_LIDAR
     scadc: str = "scadc_kitti.yaml"
     adapnet_rgb: str = "adapnet_rgb_kitti.yaml"
     adapnet_depth: str = "adapnet_depth_kitti.yaml"

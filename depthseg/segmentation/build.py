@@ -20,7 +20,7 @@ import ssma
 from depthseg.encodings import DepthEncoding
 from depthseg.engine.config import ConfigError, config_from_dict
 from depthseg.errors import DepthsegError
-from depthseg.segmentation.config import SegConfig
+from depthseg.segmentation.config import SegConfig, checkpoint_config
 from depthseg.segmentation.dataset import SegmentationDataset
 from depthseg.segmentation.joint import SCADCSSMA
 from depthseg.segmentation.transforms import AugmentConfig
@@ -62,7 +62,7 @@ def dataset_options(cfg: SegConfig) -> dict[str, Any]:
     if cfg.model.arch == "scadc_ssma":
         j = cfg.joint
         return {"modality": "rgb", "depth_source": "", "encoding": cfg.depth,
-                "raw_maps": {"stereo": f"depth/{j.stereo_source}", "lidar": f"depth/{j.lidar_source}",
+                "raw_maps": {"stereo": f"depth/{j.stereo}", "lidar": f"depth/{j.lidar}",
                              "sparse": "velodyne_raw", "depth_gt": j.depth_target},
                 "optional_maps": ("depth_gt",)}
     return {"modality": cfg.modality, "depth_source": cfg.data.depth_source, "encoding": cfg.depth}
@@ -84,7 +84,7 @@ def read_checkpoint(path: str | Path) -> tuple[dict[str, Any], SegConfig]:
     if not isinstance(ckpt, dict) or "model" not in ckpt or "config" not in ckpt:
         raise DepthsegError(f"{path}: not a depthseg training checkpoint (needs 'model' and 'config' entries)")
     try:
-        cfg = config_from_dict(SegConfig, ckpt["config"])
+        cfg = config_from_dict(SegConfig, checkpoint_config(ckpt["config"]))
     except ConfigError as e:
         raise DepthsegError(f"{path}: not a segmentation checkpoint (its config: {e})") from None
     return ckpt, cfg
@@ -112,7 +112,7 @@ class Segmenter:
     @property
     def depth_source(self) -> str:
         """The depth source folder it was trained on (empty for RGB models and for stage 3, whose SCADC reads
-        ``joint.stereo_source`` and ``joint.lidar_source``)."""
+        ``joint.stereo`` and ``joint.lidar``)."""
         return self.config.data.depth_source if self.config.model.arch != "scadc_ssma" and self.modality != "rgb" \
             else ""
 
@@ -155,7 +155,7 @@ def build_from_config(config: Mapping[str, Any]) -> nn.Module:
         DepthsegError: a config that is not a segmentation config (naming the key).
     """
     try:
-        cfg = config_from_dict(SegConfig, config)
+        cfg = config_from_dict(SegConfig, checkpoint_config(config))
     except ConfigError as e:
         raise DepthsegError(f"not a segmentation config ({e})") from None
     return build_model(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, weights="none")))

@@ -8,8 +8,10 @@ control of two RGB experts). Every YAML file under ``configs/`` lists every key.
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from collections.abc import Mapping
+from typing import Any, Literal
 
+from depthseg.completion.inputs import DEFAULT_LIDAR, DEFAULT_STEREO
 from depthseg.encodings import DepthEncoding
 from depthseg.engine.config import ConfigError, TrainConfig
 from depthseg.segmentation.transforms import AugmentConfig
@@ -116,7 +118,8 @@ class JointConfig:
     Attributes:
         scadc_checkpoint: SCADC weights (a ``train-depth`` checkpoint or a plain SCADC state dict) to start from.
         ssma_checkpoint: a stage-2 ``train-seg`` SSMA checkpoint (trained on the same differentiable encoding).
-        stereo_source, lidar_source: depth source folders of SCADC's stereo and lidar-completion inputs.
+        stereo, lidar: depth source folders of SCADC's stereo and lidar-completion inputs (the names and defaults
+            of :mod:`depthseg.completion.inputs`).
         depth_target: ground truth of the depth loss: ``groundtruth`` (KITTI) or ``dense`` (synthetic world);
             frames without it add no depth loss.
         depth_loss_weight: weight of SCADC's loss beside the segmentation loss.
@@ -125,8 +128,8 @@ class JointConfig:
 
     scadc_checkpoint: str = ""
     ssma_checkpoint: str = ""
-    stereo_source: str = "sgbm"
-    lidar_source: str = "ipbasic"
+    stereo: str = DEFAULT_STEREO
+    lidar: str = DEFAULT_LIDAR
     depth_target: Literal["groundtruth", "dense"] = "groundtruth"
     depth_loss_weight: float = 0.1
     scadc: SCADCConfig = dataclasses.field(default_factory=SCADCConfig)
@@ -178,3 +181,20 @@ class SegConfig:
             raise ConfigError("model.width must be > 0 and model.dropout in [0, 1)")
         if self.fusion.expert_lr_scale <= 0:
             raise ConfigError("fusion.expert_lr_scale: must be > 0")
+
+
+#: section -> {old key: key now} of keys renamed since checkpoints were written (SCADC's inputs got one name each)
+RENAMED_KEYS = {"joint": {"stereo_source": "stereo", "lidar_source": "lidar"}}
+
+
+def checkpoint_config(config: Any) -> Any:
+    """A checkpoint's ``config`` dict with the keys of :data:`RENAMED_KEYS` under their names now, so that a
+    checkpoint written before the rename still loads (a YAML file gets no such help: its loader names the valid
+    keys). Anything but a mapping is returned as it is, for the config loader to refuse."""
+    if not isinstance(config, Mapping):
+        return config
+    out = dict(config)
+    for section, renames in RENAMED_KEYS.items():
+        if isinstance(out.get(section), Mapping):
+            out[section] = {renames.get(k, k): v for k, v in out[section].items()}
+    return out
