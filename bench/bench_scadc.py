@@ -1,6 +1,6 @@
-"""SCADC forward time at 352x1216, batch 1, fp32 on CPU, against a torchvision ResNet-50 forward in the same run.
+"""SCADC forward time at 1216x352, batch 1, fp32 on CPU, against a torchvision ResNet-50 forward in the same run.
 
-    python bench/bench_scadc.py [--runs 5] [--threads 2] [--size 352x1216]
+    python bench/bench_scadc.py [--runs 5] [--threads 2] [--size 1216x352]
 
 Three forwards are timed, interleaved call by call so that load from other processes hits them alike: the
 official form (``build_scadc()`` in eval mode: the released architecture, unfused), the fast form
@@ -27,6 +27,7 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from depthseg.geometry.image_size import SIZE_HELP, parse_size  # noqa: E402
 from scadc import build_scadc  # noqa: E402
 
 MODELS = ("official", "fast", "resnet50")
@@ -74,10 +75,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--size", default="352x1216", help="HxW")
+    ap.add_argument("--size", default="1216x352", help=f"input size, {SIZE_HELP}")
     ap.add_argument("--memory-of", choices=MODELS, help=argparse.SUPPRESS)  # internal: the child process
     args = ap.parse_args()
-    H, W = (int(v) for v in args.size.lower().split("x"))
+    H, W = parse_size(args.size).hw
     if args.memory_of:
         print(json.dumps({"peak_mib": peak_memory(args.memory_of, H, W, args.threads)}))
         return
@@ -97,7 +98,7 @@ def main() -> None:
                 net(*x)
                 times[name].append(time.perf_counter() - t0)
     med = {name: statistics.median(v) for name, v in times.items()}
-    print(f"SCADC vs ResNet-50 forward, {H}x{W}, batch 1, fp32, {args.threads} threads, median of {args.runs}, "
+    print(f"SCADC vs ResNet-50 forward, {W}x{H}, batch 1, fp32, {args.threads} threads, median of {args.runs}, "
           f"torch {torch.__version__}")
     print(f"fast form agrees with the official form: max relative difference {err:.1e}")
     for name in MODELS:

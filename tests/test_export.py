@@ -36,7 +36,7 @@ def test_export_ssma_with_dynamic_sizes(tmp_path: Path, capsys: pytest.CaptureFi
     args = {**TINY, "depth_channels": 1}
     ckpt = _checkpoint(tmp_path / "ssma.pt", "ssma", args)
     out = tmp_path / "ssma.onnx"
-    assert main(["export", "ssma", "--checkpoint", str(ckpt), "--out", str(out), "--size", "32x48"]) == 0
+    assert main(["export", "ssma", "--checkpoint", str(ckpt), "--out", str(out), "--size", "48x32"]) == 0  # WxH
     printed = capsys.readouterr().out
     assert out.is_file() and "SSMA" in printed
     if not HAVE_ORT:

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from depthseg.errors import DepthsegError
+from depthseg.geometry.image_size import SIZE_HELP
 from depthseg.io.atomic import atomic_write_json
 
 HELP = "run the paper's experiment on a synthetic world: depth, SCADC, segmenters, comparison report"
@@ -36,7 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     size.add_argument("--full", action="store_true", help="every depth source, three seeds each, with the controls")
     p.add_argument("--drives", type=int, default=None, help="synthetic drives (default: the preset's)")
     p.add_argument("--frames-per-drive", type=int, default=None, help="frames a drive (default: the preset's)")
-    p.add_argument("--size", default=None, help="image WIDTHxHEIGHT (default: the preset's)")
+    p.add_argument("--size", default=None, metavar="WxH",
+                   help=f"image size of the synthetic world, {SIZE_HELP} (default: the preset's, 414x125; --quick "
+                        f"208x64)")
     p.add_argument("--seed", type=int, default=0, help="seed of the world, the split and the trainings (default 0)")
     p.add_argument("--workers", type=int, default=2, help="worker processes for the heavy steps (default 2)")
     p.add_argument("--overwrite", action="store_true", help="start again: replace an existing demo folder")

@@ -7,16 +7,15 @@ the command says it was not checked. ONNX packages: ``pip install 'depthseg[onnx
 
 examples:
   depthseg export ssma --checkpoint runs/ssma/checkpoints/best.pt --out ssma.onnx
-  depthseg export adapnet --checkpoint runs/rgb/checkpoints/last.pt --out rgb.onnx --size 384x768
+  depthseg export adapnet --checkpoint runs/rgb/checkpoints/last.pt --out rgb.onnx --size 768x384
 """
 
 from __future__ import annotations
 
 import argparse
-import re
 
-from depthseg.errors import DepthsegError
 from depthseg.export import DEFAULT_SIZE, EXPORTS
+from depthseg.geometry.image_size import SIZE_HELP, ImageSize, parse_size
 
 HELP = "export a trained model (ssma, adapnet, ...) to ONNX, checked with onnxruntime"
 
@@ -25,9 +24,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", choices=list(EXPORTS), help="which model the checkpoint holds")
     p.add_argument("--checkpoint", required=True, help="training checkpoint (.pt)")
     p.add_argument("--out", required=True, help="ONNX file to write")
-    p.add_argument("--size", default=f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}", metavar="HxW",
-                   help="height x width of the example input traced and checked (the graph stays dynamic); "
-                        "default %(default)s")
+    p.add_argument("--size", default=str(ImageSize(width=DEFAULT_SIZE[1], height=DEFAULT_SIZE[0])), metavar="WxH",
+                   help=f"size of the example input traced and checked (the graph stays dynamic), {SIZE_HELP}; "
+                        f"default %(default)s")
     p.add_argument("--no-check", action="store_true", help="skip the onnxruntime comparison")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
 
@@ -35,10 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from depthseg.export import export_onnx  # imports torch only here
 
-    m = re.fullmatch(r"(\d+)x(\d+)", args.size)
-    if not m:
-        raise DepthsegError(f"--size {args.size!r}: expected HxW, e.g. 384x768")
-    result = export_onnx(args.model, args.checkpoint, args.out, size=(int(m[1]), int(m[2])),
+    size = parse_size(args.size)
+    result = export_onnx(args.model, args.checkpoint, args.out, size=size.hw,
                          check=not args.no_check, overwrite=args.overwrite)
     print(f"wrote {result.path} ({result.spec.description}; inputs "
           f"{', '.join(f'{n} [B,{c},H,W]' for n, c in zip(result.spec.input_names, result.spec.input_channels))})")

@@ -13,22 +13,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from depthseg.errors import DepthsegError
+from depthseg.geometry.image_size import SIZE_HELP, ImageSize
+from depthseg.geometry.image_size import parse_size as _parse_size
 from depthseg.synth.world import SynthOptions, summary_text, synthesize
 
 HELP = "generate a synthetic KITTI-layout driving world (raw, semantics, depth completion)"
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """``"1242x375"`` -> ``(1242, 375)``."""
-    w, sep, h = text.lower().partition("x")
-    try:
-        size = (int(w), int(h))
-    except ValueError:
-        size = None
-    if not sep or size is None or min(size) < 16:
-        raise DepthsegError(f"--size {text!r}: expected WIDTHxHEIGHT with both at least 16, e.g. 1242x375")
-    return size
+def parse_size(text: str) -> ImageSize:
+    """``"1242x375"`` -> ``ImageSize(width=1242, height=375)`` (both at least 16)."""
+    return _parse_size(text, "--size", minimum=16)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -36,8 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--drives", type=int, default=3, help="number of drives (default 3)")
     p.add_argument("--frames-per-drive", type=int, default=20, help="frames of each drive at 10 Hz (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of the world (default 0)")
-    p.add_argument("--size", default="1242x375",
-                   help="image WIDTHxHEIGHT (default 1242x375; intrinsics are scaled to it)")
+    p.add_argument("--size", default="1242x375", metavar="WxH",
+                   help=f"image size, {SIZE_HELP} (default; intrinsics are scaled to it)")
     p.add_argument("--semantics-every", type=int, default=4, metavar="N",
                    help="about one frame in N becomes a KITTI Semantics frame (default 4; 1 = every frame but "
                         "each drive's last, whose next frame the devkit's _11 image needs)")
@@ -53,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     opts = SynthOptions(out=args.out, drives=args.drives, frames_per_drive=args.frames_per_drive, seed=args.seed,
-                        size=parse_size(args.size), date=args.date, semantics_every=args.semantics_every,
+                        size=tuple(parse_size(args.size)), date=args.date, semantics_every=args.semantics_every,
                         overwrite=args.overwrite, workers=args.workers, lidar_gt=args.lidar_gt)
     summary = synthesize(opts)
     print(summary_text(summary, args.out))

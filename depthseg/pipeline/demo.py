@@ -18,6 +18,7 @@ import dataclasses
 from pathlib import Path
 
 from depthseg.depth.registry import source_argv
+from depthseg.geometry.image_size import parse_size
 from depthseg.pipeline.stages import Stage
 
 #: the shipped configs (the repository's configs/ folder)
@@ -28,14 +29,17 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 class DemoPreset:
     """Sizes and budgets of one demo preset.
 
+    Every size is ``WIDTHxHEIGHT`` (:mod:`depthseg.geometry.image_size`), as ``--size`` is; the stages turn it into the
+    ``[H, W]`` lists of the training configs.
+
     Attributes:
-        drives, frames_per_drive, size, semantics_every: the synthetic world.
+        drives, frames_per_drive, size, semantics_every: the synthetic world (``size`` its images', WxH).
         ratio: match-raw's ``TRAIN:VAL:TEST`` (drive-disjoint splits; choices are made on val, scores on test).
         scadc_steps, rgb_steps, depth_steps, ssma_steps: optimiser steps of each training (the compute-matched
             RGB control gets ``rgb_steps + ssma_steps``, the steps of the SSMA chain's RGB path).
         seg_resize: the scale segmenters train and run at (evaluation is at the labels' full size).
-        crop: segmentation training crop ``[h, w]`` of the resized frames. batch: segmentation batch size.
-        scadc_size: the size SCADC trains and runs at (whole frames, resized; multiples of 4).
+        crop: segmentation training crop of the resized frames, WxH. batch: segmentation batch size.
+        scadc_size: the size SCADC trains and runs at, WxH (whole frames, resized; multiples of 4).
         sources: depth sources that get a depth expert and an SSMA (``scadc`` always).
         seeds: training seeds (every segmenter is trained once per seed).
         controls: the controls trained for every seed: ``adapnet_rgb_matched`` (RGB, the SSMA chain's RGB-path
@@ -60,9 +64,9 @@ class DemoPreset:
     depth_steps: int
     ssma_steps: int
     seg_resize: float
-    crop: tuple[int, int]
+    crop: str
     batch: int
-    scadc_size: tuple[int, int]
+    scadc_size: str
     sources: tuple[str, ...]
     seeds: tuple[int, ...]
     controls: tuple[str, ...] = ("adapnet_rgb_matched", "ssma_shuffled")
@@ -71,15 +75,20 @@ class DemoPreset:
     curve: tuple[float, ...] = ()
     examples: int = 4
 
+    def __post_init__(self) -> None:  # sizes checked (and written WxH) before any stage runs
+        object.__setattr__(self, "size", str(parse_size(self.size, "--size", minimum=16)))
+        object.__setattr__(self, "crop", str(parse_size(self.crop, "demo preset crop")))
+        object.__setattr__(self, "scadc_size", str(parse_size(self.scadc_size, "demo preset scadc_size", multiple=4)))
+
 
 ALL_CONTROLS = ("adapnet_rgb_matched", "ssma_shuffled", "ssma_rgb2")
 _WORLD = dict(drives=34, frames_per_drive=12, size="414x125", semantics_every=1, ratio="22:4:8")
-_BUDGET = dict(scadc_steps=300, rgb_steps=600, depth_steps=600, ssma_steps=300, seg_resize=0.5, crop=(64, 208),
-               batch=8, scadc_size=(128, 416))
+_BUDGET = dict(scadc_steps=300, rgb_steps=600, depth_steps=600, ssma_steps=300, seg_resize=0.5, crop="208x64",
+               batch=8, scadc_size="416x128")
 PRESETS = {
     "quick": DemoPreset(drives=8, frames_per_drive=6, size="208x64", semantics_every=1, ratio="4:2:2",
-                        scadc_steps=12, rgb_steps=12, depth_steps=12, ssma_steps=12, seg_resize=0.5, crop=(32, 104),
-                        batch=4, scadc_size=(64, 208), sources=("scadc",), seeds=(0,), controls=ALL_CONTROLS,
+                        scadc_steps=12, rgb_steps=12, depth_steps=12, ssma_steps=12, seg_resize=0.5, crop="104x32",
+                        batch=4, scadc_size="208x64", sources=("scadc",), seeds=(0,), controls=ALL_CONTROLS,
                         crossfit=2, bootstrap=200, curve=(0.5, 1.0), examples=2),
     "default": DemoPreset(**_WORLD, **_BUDGET, sources=("scadc",), seeds=(0,)),
     "full": DemoPreset(**_WORLD, **_BUDGET, sources=("scadc", "ipbasic", "sgbm"), seeds=(0, 1, 2),
@@ -148,7 +157,7 @@ def _scadc_stages(out: Path, preset: DemoPreset, seed: int) -> list[Stage]:
     """SCADC trained on the training drives (and, cross-fitted, once a fold), its depth, the shuffled control's."""
     data, train = out / "rgbd", out / "train"
     d = str(data)
-    h, w = preset.scadc_size
+    h, w = parse_size(preset.scadc_size).hw
 
     def training(name: str, run: Path, *extra: str, what: str) -> Stage:
         return Stage(name, ("train-depth", "--config", str(CONFIGS / "scadc_synth.yaml"), f"data.root={d}",
@@ -311,7 +320,7 @@ def _experts(rgb_run: Path, second_run: Path) -> tuple[str, str]:
 
 def _train_seg(name: str, config: str, run: Path, data: str, preset: DemoPreset, steps: int, seed: int,
                after: tuple[str, ...], what: str, depth: str | None = None, extra: tuple[str, ...] = ()) -> Stage:
-    h, w = preset.crop
+    h, w = parse_size(preset.crop).hw
     argv = ["train-seg", "--config", str(CONFIGS / config), f"data.root={data}", f"train.output_dir={run}",
             f"train.steps={steps}", f"train.seed={seed}", f"train.batch_size={preset.batch}",
             f"augment.resize={preset.seg_resize}", f"augment.crop=[{h},{w}]",
