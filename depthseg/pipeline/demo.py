@@ -17,12 +17,10 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from depthseg.configs import shipped_config
 from depthseg.depth.registry import source_argv
 from depthseg.geometry.image_size import parse_size
 from depthseg.pipeline.stages import Stage
-
-#: the shipped configs (the repository's configs/ folder)
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,7 +158,7 @@ def _scadc_stages(out: Path, preset: DemoPreset, seed: int) -> list[Stage]:
     h, w = parse_size(preset.scadc_size).hw
 
     def training(name: str, run: Path, *extra: str, what: str) -> Stage:
-        return Stage(name, ("train-depth", "--config", str(CONFIGS / "scadc_synth.yaml"), f"data.root={d}",
+        return Stage(name, ("train-depth", "--config", str(shipped_config("scadc_synth.yaml")), f"data.root={d}",
                             f"train.output_dir={run}", f"train.steps={preset.scadc_steps}", f"train.seed={seed}",
                             f"data.resize=[{h},{w}]", f"data.crop=[{h},{w}]", f"data.val_split={TUNING_SPLIT}",
                             *extra),
@@ -321,7 +319,7 @@ def _experts(rgb_run: Path, second_run: Path) -> tuple[str, str]:
 def _train_seg(name: str, config: str, run: Path, data: str, preset: DemoPreset, steps: int, seed: int,
                after: tuple[str, ...], what: str, depth: str | None = None, extra: tuple[str, ...] = ()) -> Stage:
     h, w = parse_size(preset.crop).hw
-    argv = ["train-seg", "--config", str(CONFIGS / config), f"data.root={data}", f"train.output_dir={run}",
+    argv = ["train-seg", "--config", str(shipped_config(config)), f"data.root={data}", f"train.output_dir={run}",
             f"train.steps={steps}", f"train.seed={seed}", f"train.batch_size={preset.batch}",
             f"augment.resize={preset.seg_resize}", f"augment.crop=[{h},{w}]",
             "augment.val_size=[0,0]", f"train.val_every={steps}", f"train.checkpoint_every={steps}",

@@ -21,8 +21,8 @@ import dataclasses
 from pathlib import Path
 
 from depthseg.completion.inputs import DEFAULT_LIDAR, DEFAULT_STEREO
+from depthseg.configs import shipped_config
 from depthseg.depth.registry import source_argv, source_folder
-from depthseg.pipeline.demo import CONFIGS
 from depthseg.pipeline.stages import Stage
 
 
@@ -89,7 +89,7 @@ class KittiRunConfig:
 
 def _config(name: str) -> str:
     path = Path(name)
-    return str(path if path.is_absolute() or path.exists() else CONFIGS / name)
+    return str(path if path.is_absolute() or path.exists() else shipped_config(name))
 
 
 def kitti_stages(cfg: KittiRunConfig) -> list[Stage]:
