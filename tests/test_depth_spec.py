@@ -114,3 +114,55 @@ def test_source_arg_gives_a_path_holding_a_comma_and_an_equals_sign(tmp_path, ca
     assert "--source-arg 'mode': expected KEY=VALUE" in capsys.readouterr().err
     assert main(["depth", "--data", str(layout.root), "--source", "sgbm", "--name", "mine"]) == 2
     assert "unknown option(s) name (valid: num_disparities" in capsys.readouterr().err
+
+
+def test_a_source_with_a_params_dataclass_is_added_in_a_few_lines():
+    """What the registry's docstring promises a new source (PSMNet, SSDC, ...): a frozen dataclass of its options
+    and a one-line ``from_spec``; the spec then converts, checks and refuses as for the built-in sources."""
+    from dataclasses import dataclass
+
+    from depthseg.depth import registry
+    from depthseg.depth.source import DepthSource, Options
+
+    @dataclass(frozen=True)
+    class NetParams:
+        weights: str  # required
+        max_disp: int = 192
+        refine: bool = False
+        views: tuple[str, ...] = ()
+        mode: str = "fast"
+
+    class NetSource(DepthSource):
+        kind = "toynet"
+        main = "weights"
+
+        def __init__(self, params: NetParams) -> None:
+            self.params = params
+
+        @classmethod
+        def from_spec(cls, spec):
+            return cls(Options(spec).fill(NetParams, choices={"mode": ("fast", "slow")}))
+
+        @property
+        def name(self) -> str:
+            return "toynet"
+
+        def compute(self, frame):
+            raise NotImplementedError
+
+    registry.register(NetSource)
+    try:
+        p = build_source("toynet:w.pth,max_disp=96,refine=yes,views=a,views=b").params
+        assert p == NetParams(weights="w.pth", max_disp=96, refine=True, views=("a", "b"))
+        assert build_source("toynet", ["weights=/a,b.pth"]).params.weights == "/a,b.pth"
+        for text, message in [("toynet", "give weights=..."),
+                              ("toynet:w,max_disp=x", "max_disp='x' is not a valid int"),
+                              ("toynet:w,refine=maybe", "refine='maybe' is not a valid boolean"),
+                              ("toynet:w,mode=odd", "mode='odd' must be one of fast, slow"),
+                              ("toynet:w,depth=1", "unknown option(s) depth (valid: weights, max_disp, refine, views")]:
+            with pytest.raises(DepthsegError, match=re.escape(message)):
+                build_source(text)
+        with pytest.raises(ValueError, match="registered twice"):
+            registry.register(NetSource)
+    finally:
+        registry.SOURCES.pop("toynet")
