@@ -23,7 +23,7 @@ def test_every_size_option_says_width_by_height(command, capsys):
     with pytest.raises(SystemExit):
         main([*command, "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "--size WxH" in text and "WIDTHxHEIGHT, e.g. 1242x375" in text and "HxW" not in text
+    assert "--size WxH" in text and "WIDTHxHEIGHT, as KITTI's 1242x375" in text and "HxW" not in text
 
 
 def test_export_reads_its_size_as_width_by_height(tmp_path, monkeypatch):

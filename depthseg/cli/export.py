@@ -25,8 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", required=True, help="training checkpoint (.pt)")
     p.add_argument("--out", required=True, help="ONNX file to write")
     p.add_argument("--size", default=str(ImageSize(width=DEFAULT_SIZE[1], height=DEFAULT_SIZE[0])), metavar="WxH",
-                   help=f"size of the example input traced and checked (the graph stays dynamic), {SIZE_HELP}; "
-                        f"default %(default)s")
+                   help=f"size of the example input traced and checked, {SIZE_HELP} (default %(default)s; the "
+                        f"graph stays dynamic)")
     p.add_argument("--no-check", action="store_true", help="skip the onnxruntime comparison")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
 

@@ -31,7 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames-per-drive", type=int, default=20, help="frames of each drive at 10 Hz (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of the world (default 0)")
     p.add_argument("--size", default="1242x375", metavar="WxH",
-                   help=f"image size, {SIZE_HELP} (default; intrinsics are scaled to it)")
+                   help=f"image size, {SIZE_HELP} (the default; intrinsics are scaled to it)")
     p.add_argument("--semantics-every", type=int, default=4, metavar="N",
                    help="about one frame in N becomes a KITTI Semantics frame (default 4; 1 = every frame but "
                         "each drive's last, whose next frame the devkit's _11 image needs)")

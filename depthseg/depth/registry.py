@@ -10,8 +10,10 @@ Spec grammar (``depthseg depth --source SPEC``; ``stages.stereo`` / ``stages.lid
 
 e.g. ``sgbm``, ``sgbm:mode=hh,fill=background``, ``scadc:checkpoint=runs/s/last.pt,stereo=psmnet``,
 ``external:psmnet_out,kind=disparity``, ``shuffle:scadc,seed=1``, ``pick:scadc-fold0,scadc-fold1,scadc,name=xfit``.
-None of ``: , = + . / -`` is special to bash or zsh, so a spec needs no quotes (a path with spaces or shell
+None of ``: , = . / _ -`` is special to bash or zsh, so a spec needs no quotes (a path with spaces or shell
 characters is quoted as any path is). Rules:
+
+* The first ``:`` ends the name (``external:C:/maps`` reads the folder ``C:/maps``).
 
 * Bare VALUEs come first and give the source's main option (:attr:`DepthSource.main`): ``external:DIR`` is
   ``external:dir=DIR``, ``shuffle:FOLDER`` is ``shuffle:folder=FOLDER``, and each of ``pick:A,B`` adds to its list
@@ -21,8 +23,8 @@ characters is quoted as any path is). Rules:
 * A value holding ``,`` (or spaces at its ends) cannot be written in a spec: give it with
   ``depthseg depth --source-arg KEY=VALUE`` (repeatable, taken verbatim, after the spec's own items), e.g.
   ``--source external --source-arg dir=/maps/a,b``. :func:`source_argv` writes a command's arguments that way.
-* The old ``NAME[:ARG]?KEY=VALUE&...`` form is refused with its new spelling (unquoted, the shell took its ``?`` as
-  a glob and its ``&`` as the end of the command).
+* The old ``NAME[:ARG]?KEY=VALUE&...`` form (a spec whose first ``?`` comes before ``KEY=``) is refused with its
+  new spelling: unquoted, the shell took its ``?`` as a glob and its ``&`` as the end of the command.
 
 API: :func:`parse_spec` (text -> :class:`~depthseg.depth.source.SourceSpec`), :func:`build_source` (text -> the
 source; reads no file), :func:`source_folder` (text -> its ``depth/`` folder name), :func:`format_spec` and

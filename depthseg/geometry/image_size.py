@@ -13,7 +13,7 @@ from typing import NamedTuple
 from depthseg.errors import DepthsegError
 
 #: what every ``--size`` help says
-SIZE_HELP = "WIDTHxHEIGHT, e.g. 1242x375 (KITTI's)"
+SIZE_HELP = "WIDTHxHEIGHT, as KITTI's 1242x375"
 
 _SIZE = re.compile(r"\s*(\d+)\s*[xX]\s*(\d+)\s*")
 
