@@ -70,7 +70,7 @@ def memory_child(name: str) -> None:
     torch.set_num_threads(2)
     model, inputs = build(name)
     if name != "resnet50":
-        model.optimize_for_inference()
+        model = model.optimize_for_inference()
     before = _rss_bytes()
     with torch.inference_mode():
         model(*inputs)
@@ -126,7 +126,7 @@ def main() -> int:
             model.load_state_dict(eager.state_dict())
             with torch.inference_mode():
                 reference = eager(*inputs)["out"]
-        model.optimize_for_inference()
+        model = model.optimize_for_inference()
         if name == "ssma-r50":
             with torch.inference_mode():
                 diff = (model(*inputs)["out"] - reference).abs().max().item()

@@ -1,8 +1,12 @@
 """The fast inference form of a SCADC network: same outputs (to float32 rounding), fewer operations.
 
+:func:`optimize_for_inference` returns a new module and leaves its input untouched (as
+:func:`ssma.inference.optimize_for_inference` does):
+
 * every BatchNorm (eval statistics) is folded into the convolution before it (also the transposed ones);
 * each head's three 1x1 convolutions, linear with nothing between them, become one 1x1 convolution;
-* weights and the trunk's activations use ``torch.channels_last`` (faster oneDNN convolutions on CPU).
+* weights and the trunk's activations use ``torch.channels_last`` (faster oneDNN convolutions on CPU);
+* it is inference-only: its ``train()`` raises.
 """
 
 from __future__ import annotations
@@ -17,7 +21,14 @@ from scadc.model import SCADC
 
 
 def fold_bn(conv: nn.Conv2d | nn.ConvTranspose2d, bn: nn.BatchNorm2d) -> nn.Module:
-    """A convolution with bias equal to ``bn(conv(x))`` for BN in eval mode."""
+    """A convolution with bias equal to ``bn(conv(x))`` for BN in eval mode.
+
+    Not :func:`torch.nn.utils.fusion.fuse_conv_bn_eval` (which ``ssma`` uses): torch multiplies by
+    ``rsqrt(var + eps)`` where this divides by ``sqrt(var + eps)``, and the float32 rounding differs. The SCADC
+    depth source runs this form, and on the demo's SCADC torch's fold changed 86 of 517,500 depth-PNG values (10
+    frames) by one step (1/256 m), so the demo's maps and every figure downstream of them would move; this fold
+    keeps them bit for bit.
+    """
     scale = bn.weight.detach() / torch.sqrt(bn.running_var + bn.eps)
     bias = bn.bias.detach() - bn.running_mean * scale
     if conv.bias is not None:
@@ -72,9 +83,10 @@ def _fold(module: nn.Module) -> None:
 
 @torch.no_grad()
 def optimize_for_inference(model: SCADC, channels_last: bool = True) -> SCADC:
-    """A copy of ``model`` in eval mode, BN folded, heads collapsed, optionally channels_last.
+    """A copy of ``model`` for fast inference (see the module doc); ``model`` is left untouched.
 
-    The original is left untouched. The copy is for inference only (its BN statistics are baked in).
+    The copy is in eval mode, BN folded, heads collapsed, optionally channels_last, its parameters without
+    gradients (its BN statistics are baked in), and inference-only: its ``train()`` raises.
     """
     fast = copy.deepcopy(model).eval()
     _fold(fast)
@@ -83,4 +95,5 @@ def optimize_for_inference(model: SCADC, channels_last: bool = True) -> SCADC:
         fast.channels_last = True
     for p in fast.parameters():
         p.requires_grad_(False)
+    fast.inference_only = True
     return fast

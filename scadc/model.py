@@ -180,6 +180,7 @@ class SCADC(nn.Module):
         self.fill_inputs = fill_inputs
         self.config = config
         self.channels_last = False  # set by optimize_for_inference
+        self.inference_only = False  # set by optimize_for_inference: train() raises
 
     def forward(self, stereo: torch.Tensor, lidar: torch.Tensor, sparse: torch.Tensor) -> SCADCOutput:
         """Args: ``[B,1,H,W]`` metres each (``sparse``: 0 = no return). Returns :class:`SCADCOutput`."""
@@ -223,14 +224,20 @@ class SCADC(nn.Module):
             feat = o
         return SCADCOutput(stages[-1], tuple(stages), m_lidar, fused)
 
-    def optimize_for_inference(self) -> SCADC:
-        """A copy in eval mode with BN folded, each head's 1x1 convolutions collapsed, channels_last.
+    def train(self, mode: bool = True) -> SCADC:
+        if mode and self.inference_only:
+            raise RuntimeError("this network is the inference form optimize_for_inference() made and cannot train")
+        return super().train(mode)
 
-        See :func:`scadc.inference.optimize_for_inference`.
+    def optimize_for_inference(self, channels_last: bool = True) -> SCADC:
+        """A copy for fast inference (same outputs up to float rounding); this network is left untouched.
+
+        See :func:`scadc.inference.optimize_for_inference`: eval mode, BN folded, each head's 1x1 convolutions
+        collapsed, optionally channels_last; the copy is inference-only (its ``train()`` raises).
         """
         from scadc.inference import optimize_for_inference
 
-        return optimize_for_inference(self)
+        return optimize_for_inference(self, channels_last=channels_last)
 
 
 def build_scadc(config: SCADCConfig = SCADCConfig()) -> SCADC:

@@ -178,9 +178,9 @@ class ResNetBody(nn.Module):
         return c1, c2, c3, c4
 
 
-def build_body(backbone: str = "resnet50", in_channels: int = 3, width: float = 1.0,
+def build_body(*, backbone: str = "resnet50", in_channels: int = 3, width: float = 1.0,
                rates: Literal["released", "paper"] = "released", dropout: float = 0.7,
-               weights: Literal["imagenet"] | None = None) -> ResNetBody:
+               weights_backbone: Literal["imagenet"] | None = None) -> ResNetBody:
     """The AdapNet++ body for ``backbone`` (``resnet18``, ``resnet34``, ``resnet50``).
 
     Multiscale units sit in block 2's unit 4 and block 3's units 3-6 (``rates`` picks the released or the
@@ -188,21 +188,23 @@ def build_body(backbone: str = "resnet50", in_channels: int = 3, width: float = 
     counted from the end of the block and never the first unit (ResNet-18: block 2 unit 2 and block 3 unit 2,
     with the rate of ResNet-50's block 3 unit 6).
 
-    Args:
-        weights: ``"imagenet"`` loads torchvision's default ImageNet weights (cached in ``torch.hub.get_dir()``);
-            only with ``width=1.0``. For ``in_channels != 3`` see :func:`adapt_first_conv`.
+    Args (keyword-only):
+        backbone, in_channels, width, rates, dropout: see :class:`ResNetBody` and :data:`MULTISCALE_RATES`.
+        weights_backbone: ``"imagenet"`` loads torchvision's default ImageNet weights (cached in
+            ``torch.hub.get_dir()``; torchvision's name for the weights of a model's backbone); only with
+            ``width=1.0``. For ``in_channels != 3`` see :func:`adapt_first_conv`.
     """
     if backbone not in BODIES:
         raise ValueError(f"unknown backbone {backbone!r}; choose one of {', '.join(BODIES)}")
     if rates not in MULTISCALE_RATES:
         raise ValueError(f"unknown multiscale rates {rates!r}; choose one of {', '.join(MULTISCALE_RATES)}")
-    if weights not in (None, "imagenet"):
-        raise ValueError(f"weights must be None or 'imagenet', not {weights!r}")
-    if weights and width != 1.0:
+    if weights_backbone not in (None, "imagenet"):
+        raise ValueError(f"weights_backbone must be None or 'imagenet', not {weights_backbone!r}")
+    if weights_backbone and width != 1.0:
         raise ValueError(f"ImageNet weights exist only for width 1.0, not {width}")
     block, layers = BODIES[backbone]
     body = ResNetBody(block, layers, in_channels, width, _place_rates(MULTISCALE_RATES[rates], layers), dropout)
-    if weights == "imagenet":
+    if weights_backbone == "imagenet":
         state = imagenet_state_dict(backbone)
         state = {k: v for k, v in state.items() if not k.startswith("fc.")}
         if in_channels != 3:

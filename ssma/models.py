@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Literal
+from typing import Literal, Self
 
 import torch
 import torch.nn.functional as F  # noqa: N812 (the PyTorch convention)
@@ -14,7 +14,7 @@ from ssma.decoder import Decoder
 from ssma.easpp import EASPP
 from ssma.encoder import Encoder
 from ssma.fusion import SSMAFusion
-from ssma.inference import fold_batchnorm
+from ssma.inference import optimize_for_inference
 from ssma.layers import scaled
 
 #: input sizes are padded (zeros, bottom and right) to a multiple of this and the outputs cropped back.
@@ -22,30 +22,22 @@ MULTIPLE = 16
 
 
 class _Segmenter(nn.Module):
-    """Padding to a multiple of 16, cropping back, and the inference-only rewrite shared by both models."""
+    """Padding to a multiple of 16, cropping back, and the fast inference form shared by both models."""
 
     _inference_only = False
     _channels_last = False
 
-    def optimize_for_inference(self, channels_last: bool = True) -> _Segmenter:
-        """Rewrite the model for fast inference, in place, keeping its outputs (up to float rounding).
+    def optimize_for_inference(self, channels_last: bool = True) -> Self:
+        """A copy for fast inference (same outputs up to float rounding); this model is left untouched.
 
-        Puts it in eval mode, folds every BatchNorm into its convolution (:func:`~ssma.inference.fold_batchnorm`)
-        and, with ``channels_last``, stores the weights and runs the forward in channels-last memory format
-        (faster convolutions on CPU; SSMA at 384x768, 2 threads: 1.44x faster than as built in
-        ``bench/bench_ssma.py``). The model is then inference-only: ``train()`` raises. Returns ``self``.
+        See :func:`ssma.inference.optimize_for_inference`: eval mode, every BatchNorm folded into its
+        convolution, optionally channels-last; the copy is inference-only (its ``train()`` raises).
         """
-        self.eval()
-        fold_batchnorm(self)
-        if channels_last:
-            self.to(memory_format=torch.channels_last)
-        self._channels_last = channels_last
-        self._inference_only = True
-        return self
+        return optimize_for_inference(self, channels_last=channels_last)
 
     def train(self, mode: bool = True) -> _Segmenter:
         if mode and self._inference_only:
-            raise RuntimeError("this model was rewritten by optimize_for_inference() and cannot train")
+            raise RuntimeError("this model is the inference form optimize_for_inference() made and cannot train")
         return super().train(mode)
 
     def _prepare(self, x: torch.Tensor) -> torch.Tensor:
@@ -140,50 +132,59 @@ class SSMA(_Segmenter):
         return self
 
 
-def build_encoder(backbone: str = "resnet50", in_channels: int = 3, width: float = 1.0,
-                  weights: Literal["imagenet"] | None = None, rates: Literal["released", "paper"] = "released",
-                  aspp_rates: Sequence[int] = (3, 6, 12), dropout: float = 0.7) -> Encoder:
-    """An AdapNet++ encoder (body + eASPP + 24-channel skips, all widths times ``width``); see :func:`adapnet_pp`."""
-    body = build_body(backbone, in_channels, width, rates, dropout, weights)
+def build_encoder(*, backbone: str = "resnet50", in_channels: int = 3, width: float = 1.0,
+                  weights_backbone: Literal["imagenet"] | None = None,
+                  rates: Literal["released", "paper"] = "released", aspp_rates: Sequence[int] = (3, 6, 12),
+                  dropout: float = 0.7) -> Encoder:
+    """An AdapNet++ encoder (body + eASPP + 24-channel skips, all widths times ``width``); keyword arguments as
+    :func:`adapnet_pp`."""
+    body = build_body(backbone=backbone, in_channels=in_channels, width=width, rates=rates, dropout=dropout,
+                      weights_backbone=weights_backbone)
     aspp = EASPP(body.channels[3], scaled(256, width), scaled(64, width), aspp_rates)
     return Encoder(body, aspp, scaled(24, width))
 
 
-def adapnet_pp(num_classes: int = 19, backbone: str = "resnet50", in_channels: int = 3, width: float = 1.0,
-               weights: Literal["imagenet"] | None = None, rates: Literal["released", "paper"] = "released",
-               aspp_rates: Sequence[int] = (3, 6, 12), dropout: float = 0.7) -> AdapNetPP:
+def adapnet_pp(*, num_classes: int = 19, backbone: str = "resnet50", in_channels: int = 3, width: float = 1.0,
+               weights_backbone: Literal["imagenet"] | None = None,
+               rates: Literal["released", "paper"] = "released", aspp_rates: Sequence[int] = (3, 6, 12),
+               dropout: float = 0.7) -> AdapNetPP:
     """AdapNet++.
 
-    Args:
+    Args (keyword-only):
         num_classes: output classes (19: Cityscapes / KITTI train ids).
         backbone: ``resnet50`` (the paper's) or the light ``resnet18`` / ``resnet34``.
         in_channels: input channels; other than 3 widens or narrows the first conv (with ImageNet weights: the
             mean of the RGB filters replicated and scaled by 3 / in_channels, :func:`ssma.backbone.adapt_first_conv`).
         width: multiplier of every channel count (body, eASPP, skips, decoder); 1.0 = the paper's.
-        weights: ``"imagenet"``: torchvision's ImageNet weights for the body (downloaded once into the torch hub
-            cache; offline: :class:`ssma.backbone.WeightsUnavailableError` saying what to download where).
+        weights_backbone: ``"imagenet"``: torchvision's ImageNet weights for the body (torchvision's name for a
+            backbone's weights; downloaded once into the torch hub cache; offline:
+            :class:`ssma.backbone.WeightsUnavailableError` saying what to download where).
         rates: multiscale dilation rates, ``"released"`` (all 2) or ``"paper"`` (2, 4, 8, 16 in block 3).
         aspp_rates: eASPP rates, (3, 6, 12) or the Cityscapes models' (6, 12, 18).
         dropout: dropout probability after block 4 (0.7).
     """
-    encoder = build_encoder(backbone, in_channels, width, weights, rates, aspp_rates, dropout)
+    encoder = build_encoder(backbone=backbone, in_channels=in_channels, width=width,
+                            weights_backbone=weights_backbone, rates=rates, aspp_rates=aspp_rates, dropout=dropout)
     decoder = Decoder(encoder.out_channels, encoder.skip_channels, num_classes, scaled(256, width))
     return AdapNetPP(encoder, decoder)
 
 
-def ssma(num_classes: int = 19, backbone: str = "resnet50", depth_channels: int = 3, rgb_channels: int = 3,
-         width: float = 1.0, weights: Literal["imagenet"] | None = None,
+def ssma(*, num_classes: int = 19, backbone: str = "resnet50", depth_channels: int = 3, rgb_channels: int = 3,
+         width: float = 1.0, weights_backbone: Literal["imagenet"] | None = None,
          rates: Literal["released", "paper"] = "released", aspp_rates: Sequence[int] = (3, 6, 12),
          dropout: float = 0.7, eta_aspp: int = 16, eta_skip: int = 6) -> SSMA:
-    """SSMA (RGB + depth); arguments as :func:`adapnet_pp`, per encoder.
+    """SSMA (RGB + depth); keyword arguments as :func:`adapnet_pp`, per encoder (the RGB encoder is built first,
+    then the depth encoder, the fusion and the decoder).
 
-    Args:
+    Args (keyword-only):
         depth_channels: channels of the depth input (3: JET or HHA; 1: raw depth).
         rgb_channels: channels of the RGB input.
         eta_aspp, eta_skip: SSMA bottleneck reductions at the eASPP (16) and at the skips (6).
     """
-    rgb = build_encoder(backbone, rgb_channels, width, weights, rates, aspp_rates, dropout)
-    depth = build_encoder(backbone, depth_channels, width, weights, rates, aspp_rates, dropout)
+    common = dict(backbone=backbone, width=width, weights_backbone=weights_backbone, rates=rates,
+                  aspp_rates=aspp_rates, dropout=dropout)
+    rgb = build_encoder(in_channels=rgb_channels, **common)
+    depth = build_encoder(in_channels=depth_channels, **common)
     fusion = SSMAFusion(rgb.out_channels, rgb.skip_channels, eta_aspp, eta_skip)
     decoder = Decoder(rgb.out_channels, rgb.skip_channels, num_classes, scaled(256, width), gated=True)
     return SSMA(rgb, depth, fusion, decoder)

@@ -150,6 +150,10 @@ def test_optimize_for_inference_same_outputs(config):
     for s, t in zip((*a.stages, a.confidence), (*b.stages, b.confidence)):
         assert torch.allclose(s, t, rtol=1e-4, atol=1e-4 * float(s.abs().max()))
     assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # the original is untouched
+    with pytest.raises(RuntimeError, match="optimize_for_inference"):  # the copy is inference-only
+        fast.train()
+    model.train()
+    assert model.training and not fast.training
 
 
 def test_fold_and_collapse_known_answers():

@@ -85,15 +85,35 @@ def test_optimize_for_inference_keeps_the_outputs(kind: str) -> None:
         model = ssma.ssma(num_classes=3, backbone="resnet18", width=0.25, depth_channels=2)
         inputs = (torch.randn(1, 3, 48, 80), torch.randn(1, 2, 48, 80))
     randomise_batchnorm(model)
-    model.eval()
+    model.train()
+    before = {k: v.clone() for k, v in model.state_dict().items()}
     with torch.no_grad():
-        expected = model(*inputs)["out"]
-        model.optimize_for_inference()
-        got = model(*inputs)["out"]
-    assert not any(isinstance(m, nn.BatchNorm2d) for m in model.modules())
+        fast = model.optimize_for_inference()
+        assert model.training and not fast.training
+        got = fast(*inputs)["out"]
+        expected = model.eval()(*inputs)["out"]
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in fast.modules())
+    assert not any(p.requires_grad for p in fast.parameters())
     torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-4)
     with pytest.raises(RuntimeError, match="optimize_for_inference"):
-        model.train()
+        fast.train()
+    # a new module: the input keeps its BatchNorms and weights and still trains
+    state = model.state_dict()
+    assert state.keys() == before.keys() and all(torch.equal(state[k], v) for k, v in before.items())
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in model.modules()) > 10
+    model.train()
+    assert set(model(*(torch.cat([x, x]) for x in inputs))) == {"out", "aux_4", "aux_8"}
+
+
+def test_builders_take_keyword_arguments_only() -> None:
+    with pytest.raises(TypeError):
+        build_body("resnet18", 3)  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        ssma.build_encoder("resnet18", 3)  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        ssma.ssma(19, "resnet18")  # type: ignore[misc]
+    with pytest.raises(TypeError, match="weights"):  # torchvision's name: weights_backbone
+        ssma.adapnet_pp(backbone="resnet18", weights="imagenet")  # type: ignore[call-arg]
 
 
 def _expert(seed: int, in_channels: int = 3) -> ssma.AdapNetPP:
@@ -144,12 +164,12 @@ def test_load_experts_refuses_foreign_state_dicts() -> None:
 
 
 def test_multiscale_units_and_rates() -> None:
-    body = build_body("resnet50", rates="paper")
+    body = build_body(backbone="resnet50", rates="paper")
     rates = {(b, u + 1): m.conv2.rate for b in (1, 2, 3, 4) for u, m in enumerate(getattr(body, f"layer{b}"))
              if isinstance(m.conv2, MultiscaleConv2d)}
     assert rates == {(2, 4): 2, (3, 3): 2, (3, 4): 4, (3, 5): 8, (3, 6): 16}
     assert all(m.conv2.dilation == (2, 2) for m in body.layer4)
-    light = build_body("resnet18", width=0.25)
+    light = build_body(backbone="resnet18", width=0.25)
     assert isinstance(light.layer2[1].conv2, MultiscaleConv2d) and isinstance(light.layer3[1].conv2, MultiscaleConv2d)
     assert all(m.conv1.dilation == (2, 2) and m.conv2.dilation == (2, 2) for m in light.layer4)
     c1, c2, c3, c4 = light(torch.randn(1, 3, 64, 96))
@@ -190,19 +210,19 @@ class _FakeWeights:
 def test_imagenet_weights_load_strictly_through_the_weights_api(monkeypatch: pytest.MonkeyPatch) -> None:
     reference = torchvision.models.resnet18()
     monkeypatch.setitem(backbone._WEIGHTS, "resnet18", _FakeWeights(reference.state_dict()))
-    body = build_body("resnet18", weights="imagenet")
+    body = build_body(backbone="resnet18", weights_backbone="imagenet")
     torch.testing.assert_close(body.layer3[1].conv2.weight, reference.layer3[1].conv2.weight)
-    depth = build_body("resnet18", in_channels=1, weights="imagenet")
+    depth = build_body(backbone="resnet18", in_channels=1, weights_backbone="imagenet")
     torch.testing.assert_close(depth.conv1.weight, reference.conv1.weight.sum(dim=1, keepdim=True))
     with pytest.raises(ValueError, match="width"):
-        build_body("resnet18", width=0.5, weights="imagenet")
+        build_body(backbone="resnet18", width=0.5, weights_backbone="imagenet")
 
 
 def test_imagenet_weights_offline_say_what_to_download(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
     monkeypatch.setitem(backbone._WEIGHTS, "resnet18", _FakeWeights())
     monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path))
     with pytest.raises(ssma.WeightsUnavailableError) as e:
-        ssma.adapnet_pp(backbone="resnet18", weights="imagenet")
+        ssma.adapnet_pp(backbone="resnet18", weights_backbone="imagenet")
     message = str(e.value)
     assert "\n" not in message and _FakeWeights.url in message and str(tmp_path / "checkpoints") in message
 
