@@ -41,7 +41,7 @@ model:
   input: rgb
   backbone: resnet50
   width: 1.0
-  weights: imagenet
+  weights_backbone: imagenet
   rates: released
   aspp_rates: [3, 6, 12]
   dropout: 0.7

@@ -41,7 +41,7 @@ model:
   input: rgb
   backbone: resnet18
   width: 0.25
-  weights: none
+  weights_backbone: none
   rates: released
   aspp_rates: [3, 6, 12]
   dropout: 0.3

@@ -11,7 +11,7 @@ import torch
 from depthseg.cli import main
 from depthseg.engine.config import config_to_dict
 from depthseg.io.images import read_png_unchanged
-from depthseg.segmentation.build import build_model
+from depthseg.segmentation.architectures import architecture
 from depthseg.segmentation.config import DataConfig, ModelConfig, SegConfig
 from depthseg.segmentation.transforms import AugmentConfig
 from tests.seg_fixtures import TINY_H, TINY_W, make_tiny_layout
@@ -20,12 +20,12 @@ from tests.seg_fixtures import TINY_H, TINY_W, make_tiny_layout
 def test_evaluate_and_predict_from_a_checkpoint(tmp_path):
     data = make_tiny_layout(tmp_path / "data", n_train=1, n_val=2)
     torch.manual_seed(0)
-    cfg = SegConfig(model=ModelConfig(arch="ssma", backbone="resnet18", width=0.125, weights="none"),
+    cfg = SegConfig(model=ModelConfig(arch="ssma", backbone="resnet18", width=0.125, weights_backbone="none"),
                     data=DataConfig(root=str(data), depth_source="sgbm"),
                     depth=dataclasses.replace(SegConfig().depth, name="depth", fill="none"),
                     augment=dataclasses.replace(AugmentConfig(), resize=0.5))
     ckpt = tmp_path / "best.pt"
-    torch.save({"model": build_model(cfg).state_dict(), "config": config_to_dict(cfg), "step": 7}, ckpt)
+    torch.save({"model": architecture(cfg).build(cfg).state_dict(), "config": config_to_dict(cfg), "step": 7}, ckpt)
 
     out = tmp_path / "eval"
     assert main(["evaluate-seg", "--checkpoint", str(ckpt), "--data", str(data), "--out", str(out),

@@ -20,7 +20,7 @@ def _config(tmp_path, data, name: str, arch: str) -> str:
     cfg = SegConfig(
         train=dataclasses.replace(TrainConfig(), steps=1, batch_size=2, lr=1e-3, optimizer="adam", device="cpu",
                                   output_dir=str(tmp_path / "runs" / name), progress=False, workers=0),
-        model=ModelConfig(arch=arch, backbone="resnet18", width=0.125, weights="none"),
+        model=ModelConfig(arch=arch, backbone="resnet18", width=0.125, weights_backbone="none"),
         data=DataConfig(root=str(data), depth_source="sgbm"),
         depth=dataclasses.replace(SegConfig().depth, name="depth", fill="none"),
         augment=AugmentConfig(crop=(32, 64), val_size=(0, 0), photometric=False))

@@ -42,7 +42,7 @@ def test_segmenter_pads_and_crops_back():
     assert half.input_size((21, 45)) == (10, 22)
     assert (half.predict(rgb)[:, :8] == 13).all() and (half.predict(rgb)[:, 12:] == 0).all()
     with pytest.raises(ValueError, match="encoding"):
-        FramePredictor(RedIsCar(), modalities=("rgb", "depth"))
+        FramePredictor(RedIsCar(), inputs=("rgb", "depth"))
 
 
 def test_kitti_submission_writes_label_ids(tmp_path):
@@ -86,7 +86,7 @@ def test_real_ssma_through_depth_input_and_evaluation(tmp_path):
         (data / "calib" / f"{fid}.json").write_text(json.dumps(
             {"K": [[40.0, 0, W / 2], [0, 40.0, H / 2], [0, 0, 1]], "baseline": 0.54, "image_size": [W, H]}))
     model = ssma.ssma(backbone="resnet18", width=0.125, depth_channels=1)
-    seg = FramePredictor(model, modalities=("rgb", "depth"), encoding=DepthEncoding(name="depth", fill="none"))
+    seg = FramePredictor(model, inputs=("rgb", "depth"), encoding=DepthEncoding(name="depth", fill="none"))
     layout = DatasetLayout(data)
     predictor = lambda layout, fid, shape: seg(layout, fid, shape, depth_source="sgbm")  # noqa: E731
     r = evaluate_predictions(dataset_frames_for(layout, ["a", "b"], predictor))

@@ -14,7 +14,7 @@ from depthseg.data.layout import DatasetLayout
 from depthseg.engine.config import load_config
 from depthseg.engine.trainer import fit
 from depthseg.errors import DepthsegError
-from depthseg.segmentation.build import build_from_config, model_from_checkpoint
+from depthseg.segmentation.checkpoint import load_segmenter
 from depthseg.segmentation.config import SegConfig
 from depthseg.segmentation.tasks import SegmentationTask
 from tests.seg_fixtures import make_tiny_layout
@@ -61,15 +61,19 @@ def test_stage1_runs_validate_and_rebuild(experts):
     tmp, paths = experts
     scalars = _scalars(tmp / "rgb")
     assert "val/miou" in scalars and 0.0 <= scalars["val/miou"][-1] <= 1.0 and "val/pixel_accuracy" in scalars
-    seg = model_from_checkpoint(paths["depth"])
+    seg = load_segmenter(paths["depth"])
     assert seg.modality == "depth" and seg.depth_source == "sgbm" and seg.encoding.name == "hha"
     sample = seg.dataset(tmp / "data", "val")[0]
     with torch.no_grad():
         logits = seg({k: v[None] for k, v in sample.items()})
     assert logits.shape == (1, 19, 48, 96) and torch.isfinite(logits).all()
-    ckpt = torch.load(paths["depth"], weights_only=True)  # the export's builder hook rebuilds the same network
-    model = build_from_config(ckpt["config"])
-    model.load_state_dict(ckpt["model"], strict=True)
+    assert seg.inputs == ("depth",) and seg.architecture.input_channels(seg.config) == (3,)
+    ckpt = torch.load(paths["depth"], weights_only=True)  # weights that do not fit the config: one line, a key
+    ckpt["config"]["model"]["width"] = 0.5
+    torch.save(ckpt, tmp / "bad_width.pt")
+    with pytest.raises(DepthsegError, match=r"bad_width.pt: its weights do not fit the AdapNet\+\+ of its config "
+                                            r"\(size mismatch for encoder.body.conv1.weight"):
+        load_segmenter(tmp / "bad_width.pt")
 
 
 def _encoders(model):
@@ -82,9 +86,9 @@ def test_stage2_frozen_experts_stay_unchanged(experts):
                   f"fusion.depth_checkpoint={paths['depth']}", "fusion.experts=frozen")
     result = fit(SegmentationTask(cfg), cfg, log=lambda _: None)
     assert result.exit_code == 0
-    trained = model_from_checkpoint(tmp / "ssma" / "checkpoints" / "last.pt").model
-    rgb = model_from_checkpoint(paths["rgb"]).model.state_dict()
-    depth = model_from_checkpoint(paths["depth"]).model.state_dict()
+    trained = load_segmenter(tmp / "ssma" / "checkpoints" / "last.pt").model
+    rgb = load_segmenter(paths["rgb"]).model.state_dict()
+    depth = load_segmenter(paths["depth"]).model.state_dict()
     for key, value in _encoders(trained).items():  # weights and BatchNorm statistics as the experts had them
         prefix, rest = key.split(".", 1)
         source = rgb if prefix == "rgb_encoder" else depth
@@ -95,7 +99,7 @@ def test_stage2_decoder_init_starts_from_the_rgb_experts_decoder(experts):
     from depthseg.engine.checkpoint import apply_init_source
 
     tmp, paths = experts
-    rgb = model_from_checkpoint(paths["rgb"]).model.state_dict()
+    rgb = load_segmenter(paths["rgb"]).model.state_dict()
     for init, same in (("rgb", True), ("none", False)):
         cfg = _config(tmp, "ssma_synth.yaml", f"ssma_dec_{init}", f"fusion.rgb_checkpoint={paths['rgb']}",
                       f"fusion.depth_checkpoint={paths['depth']}", f"fusion.decoder_init={init}")
@@ -195,7 +199,7 @@ def test_stage3_scadc_feeds_ssma_end_to_end(experts):
     assert result.exit_code == 0
     scalars = _scalars(tmp / "s3")
     assert {"train/seg/ce", "train/depth/total", "val/miou"} <= set(scalars)
-    trained = model_from_checkpoint(tmp / "s3" / "checkpoints" / "last.pt")
+    trained = load_segmenter(tmp / "s3" / "checkpoints" / "last.pt")
     start = torch.load(scadc_state, weights_only=True)
     moved = [k for k, v in trained.model.scadc.state_dict().items() if not torch.equal(v, start[k])]
     assert moved  # the segmentation and depth losses reached SCADC's weights
@@ -204,9 +208,9 @@ def test_stage3_scadc_feeds_ssma_end_to_end(experts):
         logits = trained(batch)
     assert logits.shape == (1, 19, 48, 96)
     # evaluate-seg's predictor reads the same raw maps from the dataset and gives the same labels
-    from depthseg.segmentation.inference import load_segmenter
+    from depthseg.segmentation.inference import load_predictor
 
-    segmenter = load_segmenter(tmp / "s3" / "checkpoints" / "last.pt")
+    segmenter = load_predictor(tmp / "s3" / "checkpoints" / "last.pt")
     assert segmenter.needs_completion_maps and not segmenter.needs_depth
     layout = DatasetLayout(tmp / "data")
     pred = segmenter(layout, layout.read_split("val")[0], (48, 96))

@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from depthseg.depth.generate import dataset_frames
     from depthseg.errors import DepthsegError
     from depthseg.segmentation.evaluate import MARKER, evaluate_to_folder, format_table
-    from depthseg.segmentation.inference import SavedPredictions, load_segmenter, no_depth_reason
+    from depthseg.segmentation.inference import SavedPredictions, load_predictor, no_depth_reason
 
     layout = DatasetLayout(args.data)
     if args.depth is not None and not (layout.root / "depth" / args.depth).is_dir():
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     ids = dataset_frames(layout, args.split)
     encoding, model, depth = None, None, args.depth
     if args.checkpoint is not None:
-        segmenter = load_segmenter(args.checkpoint, device=args.device)
+        segmenter = load_predictor(args.checkpoint, device=args.device)
         encoding, model = segmenter.encoding_name, dict(segmenter.info)
         if segmenter.needs_depth and depth is None:
             depth = model.get("depth_source")  # the source it was trained on

@@ -39,11 +39,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from depthseg.segmentation.inference import load_segmenter
+    from depthseg.segmentation.inference import load_predictor
     from depthseg.segmentation.predict import find_images, predict_images
 
     images = find_images(args.images, kitti_names=args.kitti_submission)
-    segmenter = load_segmenter(args.checkpoint, device=args.device)
+    segmenter = load_predictor(args.checkpoint, device=args.device)
     n = predict_images(segmenter, images, args.out, depth_dir=args.depth, calib=args.calib,
                        kitti_submission=args.kitti_submission, overwrite=args.overwrite, checkpoint=args.checkpoint)
     what = "KITTI submission PNGs (label ids)" if args.kitti_submission else "predictions in pred/ and pred_color/"

@@ -137,8 +137,10 @@ def _load_failure_reason(e: BaseException) -> str:
     return f"{type(e).__name__}: {first}"
 
 
-def _torch_load(path: Path, map_location: str | torch.device) -> Any:
-    """``torch.load(path, weights_only=True)``; a missing or foreign file is a one-line DepthsegError."""
+def load_weights_only(path: str | Path, map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)``; a missing or foreign file is a one-line DepthsegError
+    (``<path>: not a depthseg checkpoint (<reason>)``, never torch's advice to unpickle it unsafely)."""
+    path = Path(path)
     if not path.is_file():
         raise DepthsegError(f"{path}: no such checkpoint")
     try:
@@ -157,7 +159,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
             (``<path>: not a depthseg checkpoint (<reason>)``).
     """
     path = Path(path)
-    state = _torch_load(path, map_location)
+    state = load_weights_only(path, map_location)
     if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
         what = f"version {state.get('version')!r}" if isinstance(state, dict) and "version" in state else \
             f"a {type(state).__name__} without a version"
@@ -226,7 +228,7 @@ def file_sha256(path: str | Path) -> str:
 
 def _source_state(path: Path) -> Mapping[str, torch.Tensor]:
     """The state dict an init source holds: a depthseg checkpoint's ``model``, or a plain state dict."""
-    state = _torch_load(path, "cpu")
+    state = load_weights_only(path)
     if isinstance(state, dict) and "version" in state:
         return load_checkpoint(path)["model"]
     if isinstance(state, dict) and state and all(isinstance(v, torch.Tensor) for v in state.values()):

@@ -5,6 +5,8 @@ e.g. ``ScadcConfig(train: TrainConfig, model: ScadcModelConfig, data: KittiDataC
 only the ``train`` section. :func:`load_config` reads one YAML file (optionally naming one ``base`` file),
 applies dotted command-line overrides (``train.lr=1e-3``) and checks every key and type against the
 dataclass, naming the dotted key in each error. :func:`config_to_yaml` writes the resolved config.
+A section that renamed a key lists it in a class attribute ``RENAMED_KEYS = {"old": "new"}``: the old key is then
+refused with a one-line error naming the new one (in files and in overrides), never read silently.
 """
 
 from __future__ import annotations
@@ -196,12 +198,20 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
     raise ConfigError(f"{key}: unsupported annotation {tp!r} in the config dataclass")  # a programming error
 
 
+def _renamed(cls: type, name: str, prefix: str) -> str | None:
+    """The new dotted key of ``name`` when section ``cls`` renamed it (its ``RENAMED_KEYS``), else None."""
+    new = getattr(cls, "RENAMED_KEYS", {}).get(name)
+    return None if new is None else f"{prefix}.{new}" if prefix else new
+
+
 def _build(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = [k for k in data if k not in fields]
     if unknown:
         key = f"{prefix}.{unknown[0]}" if prefix else str(unknown[0])
+        if (renamed := _renamed(cls, str(unknown[0]), prefix)) is not None:
+            raise ConfigError(f"{key}: renamed to {renamed}")
         raise ConfigError(f"{key}: unknown key (valid keys{' of ' + prefix if prefix else ''}: "
                           f"{', '.join(fields)})")
     kwargs = {}
@@ -285,6 +295,8 @@ def _schema_type(cls: type, dotted: str) -> Any:
             raise ConfigError(f"override {dotted}: {'.'.join(parts[:i])} is not a section")
         hints = typing.get_type_hints(tp)
         if part not in hints:
+            if (renamed := _renamed(tp, part, ".".join(parts[:i]))) is not None:
+                raise ConfigError(f"override {dotted}: renamed to {renamed}")
             where = ".".join(parts[:i]) or "the top level"
             raise ConfigError(f"override {dotted}: unknown key {'.'.join(parts[:i + 1])!r} "
                               f"(valid keys of {where}: {', '.join(hints)})")
@@ -340,6 +352,19 @@ def apply_overrides(cls: type, data: dict[str, Any], overrides: Sequence[str]) -
     return out
 
 
+def renamed_keys(cls: type, data: Any, prefix: str = "") -> list[tuple[str, str]]:
+    """``(old dotted key, new dotted key)`` of every key ``data`` sets that a section of ``cls`` renamed."""
+    if not isinstance(data, Mapping):
+        return []
+    hints = typing.get_type_hints(cls)
+    out = [(f"{prefix}.{k}" if prefix else str(k), new) for k in data
+           if (new := _renamed(cls, str(k), prefix)) is not None]
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]) and f.name in data:
+            out += renamed_keys(hints[f.name], data[f.name], f"{prefix}.{f.name}" if prefix else f.name)
+    return out
+
+
 def missing_keys(cls: type, data: Any, prefix: str = "") -> list[str]:
     """Dotted keys of ``cls`` (nested dataclasses included) that ``data`` does not set."""
     hints = typing.get_type_hints(cls)
@@ -380,6 +405,8 @@ def load_config(cls: type[T], path: str | Path, overrides: Sequence[str] = ()) -
         if BASE_KEY in base:
             raise ConfigError(f"{base_path}: a base file may not name another base (one level only)")
         data = _merge(base, data)
+    for old, new in renamed_keys(cls, data):  # before "missing key <new>", which would not say why
+        raise ConfigError(f"{path}: {old}: renamed to {new}")
     missing = missing_keys(cls, data) if isinstance(data, Mapping) else []
     if missing:  # config files are complete: a default never decides silently what a run does
         raise ConfigError(f"{path}: missing key {missing[0]}" + (f" (and {len(missing) - 1} more)" if

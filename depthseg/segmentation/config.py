@@ -8,6 +8,7 @@ control of two RGB experts). Every YAML file under ``configs/`` lists every key.
 from __future__ import annotations
 
 import dataclasses
+import types
 from typing import Literal
 
 from depthseg.encodings import DepthEncoding
@@ -29,8 +30,8 @@ class ModelConfig:
         input: what an ``adapnet_pp`` reads: ``rgb`` or ``depth`` (the encoded depth of ``data.depth_source``).
         backbone: ``resnet50`` (the paper's), ``resnet34`` or ``resnet18`` (light CPU presets).
         width: channel multiplier of every layer (1.0 = the paper's).
-        weights: ``imagenet`` (torchvision's ImageNet body weights, also for the depth expert as the authors did)
-            or ``none``.
+        weights_backbone: ``imagenet`` (torchvision's ImageNet body weights, also for the depth expert as the
+            authors did) or ``none`` (torchvision's name; the old key ``weights`` is refused naming this one).
         rates: multiscale dilation rates, ``released`` (all 2) or ``paper``.
         aspp_rates: eASPP rates, (3, 6, 12) or (6, 12, 18) (the 19-class Cityscapes models).
         dropout: dropout after block 4 (0.7).
@@ -43,12 +44,15 @@ class ModelConfig:
     input: Literal["rgb", "depth"] = "rgb"
     backbone: Literal["resnet50", "resnet34", "resnet18"] = "resnet50"
     width: float = 1.0
-    weights: Literal["imagenet", "none"] = "imagenet"
+    weights_backbone: Literal["imagenet", "none"] = "imagenet"
     rates: Literal["released", "paper"] = "released"
     aspp_rates: tuple[int, int, int] = (3, 6, 12)
     dropout: float = 0.7
     num_classes: int = 19
     init_checkpoint: str = ""
+
+    #: old key -> new key (refused naming the new one; see depthseg.engine.config); not a field
+    RENAMED_KEYS = types.MappingProxyType({"weights": "weights_backbone"})
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,13 +1,15 @@
 """Run a trained segmenter on frames: the thin glue between a checkpoint and the evaluation or prediction code.
 
-A :class:`FramePredictor` wraps the model a checkpoint rebuilds (``depthseg.segmentation.build.
-model_from_checkpoint``) and predicts ``[H, W]`` train ids for an RGB image and/or its depth input (from the one
-``depthseg.encodings.depth_input`` function): the image is resized by the training scale (``augment.resize``),
-padded to a multiple of the network's stride, and the logits are cropped back and resized (bilinear) to the
-label's size before the argmax, so scores are always taken at the label's resolution. A stage-3 model (SCADC inside
-the network) reads the dataset's raw SCADC inputs instead of an encoded depth map: the stereo and lidar-completion
-maps and the sparse lidar, resized with nearest resampling. An SSMA of two RGB branches (``fusion.second_input: rgb``)
-is an RGB model here: it reads the image alone (in both branches) and no depth.
+A :class:`FramePredictor` wraps a network (from a checkpoint: :func:`load_predictor`, over the one loader
+:func:`depthseg.segmentation.checkpoint.load_segmenter`) and predicts ``[H, W]`` train ids for an RGB image and the
+other inputs the network reads (its encoded depth from the one ``depthseg.encodings.depth_input`` function, or,
+for a stage-3 model with SCADC inside, the dataset's raw SCADC inputs: the stereo and lidar-completion maps and
+the sparse lidar). :meth:`FramePredictor.predict` makes the batch: every input is resized by the training scale
+(``augment.resize``; the image bilinearly, the maps with nearest resampling) and padded to a multiple of the
+network's stride; :meth:`FramePredictor.forward` runs the network on that batch; the logits are cropped back and
+resized (bilinear) to the label's size before the argmax, so scores are always taken at the label's resolution.
+An SSMA of two RGB branches (``fusion.second_input: rgb``) is an RGB model here: it reads the image alone (in
+both branches) and no depth.
 
 :class:`SavedPredictions` is the other predictor: PNGs of train ids written earlier (``evaluate-seg --predictions``).
 """
@@ -26,6 +28,7 @@ from depthseg.data.layout import DatasetLayout
 from depthseg.errors import DepthsegError
 from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_rgb
+from depthseg.segmentation.checkpoint import Segmenter, load_segmenter
 from depthseg.segmentation.evaluate import PRED_DIR, read_train_ids
 
 STRIDE = 32  # AdapNet++ / SSMA downsample by 16 and their eASPP keeps the size; 32 leaves room for a deeper body
@@ -51,55 +54,81 @@ class SavedPredictions:
         return pred
 
 
-MODALITIES = (("rgb",), ("depth",), ("rgb", "depth"), ("rgb", "completion"))
+#: the inputs a network can read (``depthseg.segmentation.dataset``'s sample keys); SCADC's three come together
+INPUTS = ("rgb", "depth", "stereo", "lidar", "sparse")
 COMPLETION_MAPS = ("stereo", "lidar", "sparse")  # the order SCADC takes them
 
 
 class FramePredictor:
-    """A model in eval mode that maps an image and/or its depth input to train ids.
+    """A network in eval mode that maps an image and the other inputs it reads to train ids.
 
     Args:
-        model: called with the inputs named by ``modalities`` in that order (AdapNet++ RGB: ``model(rgb)``; the
-            depth expert: ``model(depth)``; SSMA: ``model(rgb, depth)``; stage 3: ``model(rgb, stereo, lidar,
-            sparse)``), returning a dict with ``"out"`` ``[B, C, H, W]`` logits or the logits themselves.
-        modalities: ``("rgb",)``, ``("depth",)``, ``("rgb", "depth")`` or ``("rgb", "completion")`` (stage 3).
+        model: called with the batch's tensors named by ``inputs``, in that order (AdapNet++ RGB: ``model(rgb)``;
+            the depth expert: ``model(depth)``; SSMA: ``model(rgb, depth)``, of two RGB branches ``model(rgb,
+            rgb)``; stage 3: ``model(rgb, stereo, lidar, sparse)``), returning a dict with ``"out"``
+            ``[B, C, H, W]`` logits or the logits themselves.
+        inputs: the batch keys the network reads, in the order of its arguments (:data:`INPUTS`; a key may come
+            twice; ``stereo``, ``lidar`` and ``sparse`` come together), e.g. ``("rgb",)`` or ``("rgb", "depth")``.
         encoding: the depth encoding the model was trained with (a ``depthseg.encodings.DepthEncoding``), needed
-            when ``"depth"`` is a modality.
+            when ``"depth"`` is an input.
         normalize_rgb: ``[H,W,3] uint8 -> [3,H,W] float32``, the training dataset's RGB normalisation (default:
             ``depthseg.encodings.normalise_rgb``, ImageNet statistics).
         device: where to run it.
         scale: the network sees the image resized by this factor (a model trained on downscaled frames); its
             logits are resized back (bilinear) before the argmax, depth maps are resized with nearest resampling.
-        completion_maps: for ``"completion"``: the dataset maps of ``stereo``, ``lidar`` and ``sparse`` as
+        completion_maps: for SCADC's inputs: the dataset maps of ``stereo``, ``lidar`` and ``sparse`` as
             :func:`depthseg.segmentation.dataset.raw_map_path` names them, e.g. ``{"stereo": "depth/sgbm",
             "lidar": "depth/ipbasic", "sparse": "velodyne_raw"}``.
     """
 
-    def __init__(self, model: torch.nn.Module, modalities: tuple[str, ...] = ("rgb",), encoding=None,
+    def __init__(self, model: torch.nn.Module, inputs: tuple[str, ...] = ("rgb",), encoding=None,
                  normalize_rgb=None, device: torch.device | str = "cpu", scale: float = 1.0,
                  completion_maps: dict[str, str] | None = None) -> None:
         if not scale > 0:
             raise ValueError(f"scale must be > 0, got {scale}")
         self.scale = float(scale)
-        if tuple(modalities) not in MODALITIES:
-            raise ValueError(f"modalities {modalities!r}: expected one of {MODALITIES}")
-        if "depth" in modalities and encoding is None:
+        inputs = tuple(inputs)
+        if not inputs or any(k not in INPUTS for k in inputs):
+            raise ValueError(f"inputs {inputs!r}: expected keys of {', '.join(INPUTS)}")
+        completion = [k for k in COMPLETION_MAPS if k in inputs]
+        if completion and len(completion) != len(COMPLETION_MAPS):
+            raise ValueError(f"inputs {inputs!r}: SCADC's {', '.join(COMPLETION_MAPS)} come together")
+        if "depth" in inputs and encoding is None:
             raise ValueError("a depth model needs its depth encoding")
-        if "completion" in modalities and sorted(completion_maps or {}) != sorted(COMPLETION_MAPS):
+        if completion and sorted(completion_maps or {}) != sorted(COMPLETION_MAPS):
             raise ValueError(f"a stage-3 model needs the folders of {', '.join(COMPLETION_MAPS)}")
         self.completion_maps = dict(completion_maps or {})
         self.model = model.to(device).eval()
-        self.modalities = tuple(modalities)
+        self.inputs = inputs
         self.encoding = encoding
-        if normalize_rgb is None and "rgb" in modalities:
+        if normalize_rgb is None and "rgb" in inputs:
             from depthseg.encodings import normalise_rgb as normalize_rgb
         self.normalize_rgb = normalize_rgb
         self.device = torch.device(device)
-        self.info: dict = {}  # what the checkpoint says about the model (load_segmenter fills it)
+        self.info: dict = {}  # what the checkpoint says about the model (load_predictor fills it)
+
+    @classmethod
+    def from_segmenter(cls, segmenter: Segmenter, device: torch.device | str = "cpu") -> FramePredictor:
+        """The predictor of a trained segmenter (:func:`depthseg.segmentation.checkpoint.load_segmenter`): its
+        inputs, depth encoding and training scale (``augment.resize``); ``info`` holds what the evaluation records
+        (step, architecture, modality, an SSMA's ``second_input``, the trained depth source, the training data and
+        split)."""
+        cfg, arch = segmenter.config, segmenter.architecture
+        inputs = segmenter.inputs
+        completion_maps = arch.completion_maps(cfg)
+        predictor = cls(segmenter.model, inputs=inputs, encoding=segmenter.encoding if "depth" in inputs else None,
+                        device=device, scale=cfg.augment.resize, completion_maps=completion_maps)
+        predictor.info = {"step": segmenter.step, "arch": cfg.model.arch, "modality": segmenter.modality,
+                          **arch.record(cfg), "backbone": cfg.model.backbone,
+                          "depth_source": segmenter.depth_source or None, "completion_inputs": completion_maps,
+                          "encoding": predictor.encoding_name,
+                          "encoding_description": segmenter.encoding.describe() if "depth" in inputs else None,
+                          "resize": cfg.augment.resize, "data": cfg.data.root, "train_split": cfg.data.train_split}
+        return predictor
 
     @property
     def needs_depth(self) -> bool:
-        return "depth" in self.modalities
+        return "depth" in self.inputs
 
     @property
     def encoding_name(self) -> str | None:
@@ -107,7 +136,7 @@ class FramePredictor:
 
     @property
     def needs_completion_maps(self) -> bool:
-        return "completion" in self.modalities
+        return "stereo" in self.inputs
 
     @torch.no_grad()
     def predict(self, rgb: np.ndarray, depth: np.ndarray | None = None,
@@ -115,41 +144,40 @@ class FramePredictor:
         """``rgb [H,W,3] uint8`` and ``depth [C,H,W] float32`` (the encoded input, for a depth model) or ``maps``
         (stage 3: ``stereo``, ``lidar``, ``sparse`` ``[H,W]`` metres) -> ``[H,W] uint8`` train ids at the image's
         size (or ``shape``, nearest)."""
-        inputs, names = [], []
-        if "rgb" in self.modalities:
-            inputs.append(torch.as_tensor(np.asarray(self.normalize_rgb(rgb), np.float32)))
-            names.append("rgb")
+        images = {}
+        if "rgb" in self.inputs:
+            images["rgb"] = torch.as_tensor(np.asarray(self.normalize_rgb(rgb), np.float32))
         if self.needs_depth:
             if depth is None:
                 raise DepthsegError(f"the model needs a {self.encoding_name} depth input (pass --depth)")
-            inputs.append(torch.as_tensor(np.asarray(depth, np.float32)))
-            names.append("depth")
+            images["depth"] = torch.as_tensor(np.asarray(depth, np.float32))
         if self.needs_completion_maps:
             if maps is None or sorted(maps) != sorted(COMPLETION_MAPS):
                 raise DepthsegError(f"the model runs SCADC inside: it needs the {', '.join(COMPLETION_MAPS)} maps")
-            inputs += [torch.as_tensor(np.asarray(maps[k], np.float32))[None] for k in COMPLETION_MAPS]
-            names += list(COMPLETION_MAPS)
+            images.update({k: torch.as_tensor(np.asarray(maps[k], np.float32))[None] for k in COMPLETION_MAPS})
         H, W = rgb.shape[:2]
         h, w = self.input_size((H, W))
-        if (h, w) != (H, W):
-            resized = []
-            for name, t in zip(names, inputs):
-                if name == "rgb":
-                    t = nnf.interpolate(t[None], size=(h, w), mode="bilinear", align_corners=False)[0]
-                elif t.shape[-2:] != (h, w):  # a depth input at the image size: nearest
-                    t = nnf.interpolate(t[None], size=(h, w), mode="nearest")[0]
-                resized.append(t)
-            inputs = resized
         ph, pw = -h % STRIDE, -w % STRIDE
-        # the sparse lidar pads with "no return"; images and dense maps repeat their edge
-        batch = [nnf.pad(t[None].to(self.device), (0, pw, 0, ph), mode="constant" if name == "sparse" else
-                         "replicate") for name, t in zip(names, inputs)]
-        out = self.model(*batch)
-        logits = (out["out"] if isinstance(out, dict) else out)[:, :, :h, :w]
+        batch = {}
+        for name, t in images.items():
+            if (h, w) != (H, W) and name == "rgb":
+                t = nnf.interpolate(t[None], size=(h, w), mode="bilinear", align_corners=False)[0]
+            elif (h, w) != (H, W) and t.shape[-2:] != (h, w):  # a depth input at the image size: nearest
+                t = nnf.interpolate(t[None], size=(h, w), mode="nearest")[0]
+            # the sparse lidar pads with "no return"; images and dense maps repeat their edge
+            batch[name] = nnf.pad(t[None].to(self.device), (0, pw, 0, ph),
+                                  mode="constant" if name == "sparse" else "replicate")
+        logits = self.forward(batch)[:, :, :h, :w]
         target = tuple(shape) if shape is not None else (H, W)
         if logits.shape[-2:] != target:
             logits = nnf.interpolate(logits.float(), size=target, mode="bilinear", align_corners=False)
         return logits[0].argmax(0).to(torch.uint8).cpu().numpy()
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """``[B, C, h, w]`` logits of a batch ready for the network (``[B, *, h, w]`` tensors named as its inputs,
+        ``h`` and ``w`` multiples of :data:`STRIDE`): the one place the predictor runs the network."""
+        out = self.model(*(batch[name] for name in self.inputs))
+        return out["out"] if isinstance(out, dict) else out
 
     def input_size(self, size: tuple[int, int]) -> tuple[int, int]:
         """``(H, W)`` the network sees for an image of ``size``."""
@@ -205,50 +233,12 @@ def no_depth_reason(segmenter: FramePredictor) -> str:
     return "the model reads RGB only"
 
 
-MODALITY_INPUTS = {"rgb": ("rgb",), "depth": ("depth",), "rgbd": ("rgb", "depth")}
-
-
-def load_segmenter(checkpoint: str | Path, device: str = "cpu") -> FramePredictor:
-    """Rebuild a trained segmenter from a ``train-seg`` checkpoint
-    (``depthseg.segmentation.build.model_from_checkpoint``).
-
-    The segmenter reads what the config says (``rgb``, ``depth``, ``rgbd``; ``rgb`` for an SSMA with
-    ``fusion.second_input: rgb``), with the config's depth encoding and at the config's ``augment.resize`` scale;
-    ``info`` holds what the evaluation records (step, architecture, modality, an SSMA's ``second_input``, the trained
-    depth source, the training data and split).
+def load_predictor(checkpoint: str | Path, device: str = "cpu") -> FramePredictor:
+    """The :class:`FramePredictor` of a ``train-seg`` checkpoint (evaluate-seg's and predict's): the network of
+    :func:`depthseg.segmentation.checkpoint.load_segmenter` with the inputs, depth encoding and scale its config
+    says (:meth:`FramePredictor.from_segmenter`).
 
     Raises:
-        DepthsegError: the checkpoint is missing or not a segmentation checkpoint.
+        DepthsegError: the checkpoint is missing, not a segmentation checkpoint, or its weights do not fit.
     """
-    path = Path(checkpoint)
-    if not path.is_file():
-        raise DepthsegError(f"{path}: checkpoint not found")
-    try:
-        from depthseg.segmentation.build import dataset_options, model_from_checkpoint
-    except ImportError as e:  # the segmentation training code is not in this tree
-        raise DepthsegError(f"{path}: this build has no segmentation model builder ({e})") from None
-    built = model_from_checkpoint(path, device=device)
-    cfg = built.config
-    completion_maps = None
-    if cfg.model.arch == "scadc_ssma":  # SCADC inside: the dataset's raw SCADC inputs, not an encoded depth map
-        inputs = ("rgb", "completion")
-        raw_maps = dataset_options(cfg)["raw_maps"]  # the maps its training read (without its depth target)
-        completion_maps = {key: raw_maps[key] for key in COMPLETION_MAPS}
-    else:
-        inputs = MODALITY_INPUTS[built.modality]
-    model = built.model
-    second_input = cfg.fusion.second_input if cfg.model.arch == "ssma" else None
-    if second_input == "rgb":  # the image in both branches: a one-input model
-        from depthseg.segmentation.build import SameInput
-
-        model = SameInput(model)
-    segmenter = FramePredictor(model, modalities=inputs, encoding=built.encoding if "depth" in inputs else None,
-                               device=device, scale=cfg.augment.resize, completion_maps=completion_maps)
-    segmenter.info = {"step": built.step, "arch": cfg.model.arch, "modality": built.modality,
-                      "second_input": second_input,
-                      "backbone": cfg.model.backbone, "depth_source": built.depth_source or None,
-                      "completion_inputs": completion_maps,
-                      "encoding": segmenter.encoding_name,
-                      "encoding_description": built.encoding.describe() if "depth" in inputs else None,
-                      "resize": cfg.augment.resize, "data": cfg.data.root, "train_split": cfg.data.train_split}
-    return segmenter
+    return FramePredictor.from_segmenter(load_segmenter(checkpoint, device=device), device=device)
