@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Literal, Self
+from typing import Literal
 
 import torch
 import torch.nn.functional as F  # noqa: N812 (the PyTorch convention)
@@ -27,7 +27,7 @@ class _Segmenter(nn.Module):
     _inference_only = False
     _channels_last = False
 
-    def optimize_for_inference(self, channels_last: bool = True) -> Self:
+    def optimize_for_inference(self, channels_last: bool = True) -> _Segmenter:
         """A copy for fast inference (same outputs up to float rounding); this model is left untouched.
 
         See :func:`ssma.inference.optimize_for_inference`: eval mode, every BatchNorm folded into its
