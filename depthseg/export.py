@@ -1,15 +1,10 @@
-"""ONNX export of trained models, with dynamic batch, height and width.
+"""ONNX export of a trained model, with dynamic batch, height and width, checked against PyTorch with onnxruntime.
 
-The registry :data:`EXPORTS` is a plain dict: model name -> spec function. A spec function takes a training
-checkpoint (the engine's dict: ``model`` state dict, ``config`` dict, ...) and an optional builder hook
-``build(config) -> nn.Module``, and returns an :class:`ExportSpec`: the model in eval mode with the weights loaded,
-wrapped so that it returns tensors, example inputs, input/output names and the dynamic axes. Another model (SCADC)
-joins by adding its line to the dict.
-
-How a segmenter is built from a config belongs to ``depthseg.segmentation``; until the CLI passes that builder,
-the default builder takes the keyword arguments of :func:`ssma.ssma` / :func:`ssma.adapnet_pp` from
-``config["model"]`` (:data:`MODEL_KEY`), e.g. ``{"num_classes": 19, "backbone": "resnet50", "depth_channels": 3}``
-(``weights`` is ignored: the checkpoint holds them).
+This module knows no model: a model family gives an :class:`ExportSpec` (the model in eval mode with its weights
+loaded, wrapped to take one ``[B, C, H, W]`` tensor argument per input and return tensors, with the input and
+output names), from its own checkpoint loader: the segmenters' in :mod:`depthseg.segmentation.export`, SCADC's in
+:mod:`depthseg.completion.export`. :func:`export_onnx` traces it, checks it and writes the file; the registry of
+exportable models (name -> spec function) is the command's, :mod:`depthseg.cli.export`.
 
 This module imports torch only when a function runs, so that the command line starts without it.
 """
@@ -17,11 +12,10 @@ This module imports torch only when a function runs, so that the command line st
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from depthseg.errors import DepthsegError
 
@@ -29,12 +23,8 @@ if TYPE_CHECKING:
     import torch
     from torch import nn
 
-#: the config section holding the segmenter builder's keyword arguments (default builder).
-MODEL_KEY = "model"
 #: default example size of the export and the check (the paper's 768x384); the exported graph is dynamic.
 DEFAULT_SIZE = (384, 768)
-
-Builder = Callable[[Mapping[str, Any]], "nn.Module"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,9 +32,12 @@ class ExportSpec:
     """What :func:`export_onnx` needs to export one model.
 
     Attributes:
-        module: eval-mode module; ``module(*inputs)`` returns a tensor or a tuple of tensors.
+        module: eval-mode module with one positional tensor argument per input; ``module(*inputs)`` returns a
+            tensor or a tuple of tensors.
         input_channels: channels of each input (the example inputs are ``[B, C, H, W]``).
         input_names, output_names: ONNX names. description: one line for the user (model and size).
+        trace_multiple: the traced height and width must be multiples of this (the exported graph takes any size;
+            torch.export fails to keep the padding of a segmenter dynamic when traced at another size).
     """
 
     module: nn.Module
@@ -52,6 +45,12 @@ class ExportSpec:
     input_names: tuple[str, ...]
     output_names: tuple[str, ...]
     description: str
+    trace_multiple: int = 1
+
+
+#: a model family's spec of a checkpoint: ``spec(checkpoint path) -> ExportSpec``; raises DepthsegError (naming the
+#: file) for a checkpoint that is not one of the family's.
+SpecFunction = Callable[[Path], ExportSpec]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,153 +71,36 @@ class ExportResult:
     note: str = ""
 
 
-def _segmenter_kwargs(checkpoint: Mapping[str, Any], builder: Callable[..., Any]) -> dict[str, Any]:
-    config = checkpoint.get("config")
-    kwargs = config.get(MODEL_KEY) if isinstance(config, Mapping) else None
-    if not isinstance(kwargs, Mapping):
-        raise DepthsegError(f"the checkpoint's config has no '{MODEL_KEY}' section with the model's arguments")
-    kwargs = {k: v for k, v in kwargs.items() if k != "weights"}
-    known = set(inspect.signature(builder).parameters)
-    unknown = sorted(set(kwargs) - known)
-    if unknown:
-        raise DepthsegError(f"config '{MODEL_KEY}' has keys {builder.__name__}() does not take: {', '.join(unknown)}"
-                            f" (it takes {', '.join(sorted(known - {'weights'}))})")
-    return dict(kwargs)
+def describe(kind: str, module: nn.Module) -> str:
+    """``"<kind>, <N> M parameters"``: an :attr:`ExportSpec.description`."""
+    return f"{kind}, {sum(p.numel() for p in module.parameters()) / 1e6:.2f} M parameters"
 
 
-def _build_default_ssma(config: Mapping[str, Any]) -> nn.Module:
-    import ssma
-
-    return ssma.ssma(**_segmenter_kwargs({"config": config}, ssma.ssma))
-
-
-def _build_default_adapnet(config: Mapping[str, Any]) -> nn.Module:
-    import ssma
-
-    return ssma.adapnet_pp(**_segmenter_kwargs({"config": config}, ssma.adapnet_pp))
-
-
-def _load_weights(model: nn.Module, checkpoint: Mapping[str, Any]) -> None:
-    state = checkpoint.get("model")
-    if not isinstance(state, Mapping):
-        raise DepthsegError("the checkpoint has no 'model' state dict")
-    try:
-        result = model.load_state_dict(state, strict=False)
-    except RuntimeError as e:  # shape mismatches: torch's message runs over many lines
-        lines = [ln.strip() for ln in str(e).splitlines() if "size mismatch" in ln]
-        raise DepthsegError(f"the checkpoint's weights do not fit the model built from its config "
-                            f"({lines[0] if lines else str(e).splitlines()[0]})") from None
-    if result.missing_keys or result.unexpected_keys:
-        parts = []
-        if result.missing_keys:
-            parts.append(f"{len(result.missing_keys)} missing, e.g. {result.missing_keys[0]}")
-        if result.unexpected_keys:
-            parts.append(f"{len(result.unexpected_keys)} unexpected, e.g. {result.unexpected_keys[0]}")
-        raise DepthsegError(f"the checkpoint's weights do not fit the model built from its config "
-                            f"({'; '.join(parts)})")
-
-
-def _out_only(model: nn.Module, inputs: int, twice: bool = False) -> nn.Module:
-    """``model`` returning only its ``"out"`` logits (eval mode has no auxiliary outputs), with ``inputs``
-    positional tensor arguments (explicit, so that torch.export maps the dynamic shapes onto them); ``twice``: one
-    input passed to a two-input model as both arguments."""
-    from torch import nn
-
-    class OneInput(nn.Module):
-        def __init__(self, inner: nn.Module) -> None:
-            super().__init__()
-            self.inner = inner
-
-        def forward(self, x):
-            return self.inner(x)["out"]
-
-    class TwoInputs(OneInput):
-        def forward(self, x, y):
-            return self.inner(x, y)["out"]
-
-    class OneInputTwice(OneInput):
-        def forward(self, x):
-            return self.inner(x, x)["out"]
-
-    return (OneInputTwice if twice else OneInput if inputs == 1 else TwoInputs)(model).eval()
-
-
-def _reads_rgb_twice(config: Mapping[str, Any]) -> bool:
-    """Whether a ``train-seg`` config is an SSMA whose second branch reads the image (``fusion.second_input: rgb``,
-    the RGB-only control)."""
-    fusion = config.get("fusion")
-    return isinstance(fusion, Mapping) and fusion.get("second_input") == "rgb"
-
-
-def ssma_spec(checkpoint: Mapping[str, Any], build: Builder | None = None) -> ExportSpec:
-    """SSMA from a training checkpoint: inputs ``rgb [B, C_rgb, H, W]``, ``depth [B, C_depth, H, W]``; output
-    ``out [B, classes, H, W]`` logits. An SSMA of two RGB branches (``fusion.second_input: rgb``) has the one input
-    ``rgb``, fed to both branches inside the graph."""
-    config = checkpoint.get("config") or {}
-    model = (build or _build_default_ssma)(config)
-    _load_weights(model, checkpoint)
-    if _reads_rgb_twice(config):
-        return ExportSpec(_out_only(model, 1, twice=True), (model.rgb_encoder.body.conv1.in_channels,), ("rgb",),
-                          ("out",), _describe("SSMA of two RGB branches", model))
-    channels = (model.rgb_encoder.body.conv1.in_channels, model.depth_encoder.body.conv1.in_channels)
-    return ExportSpec(_out_only(model, 2), channels, ("rgb", "depth"), ("out",), _describe("SSMA", model))
-
-
-def adapnet_spec(checkpoint: Mapping[str, Any], build: Builder | None = None) -> ExportSpec:
-    """AdapNet++ from a training checkpoint: input ``image [B, C, H, W]``; output ``out [B, classes, H, W]``."""
-    model = (build or _build_default_adapnet)(checkpoint.get("config") or {})
-    _load_weights(model, checkpoint)
-    return ExportSpec(_out_only(model, 1), (model.encoder.body.conv1.in_channels,), ("image",), ("out",),
-                      _describe("AdapNet++", model))
-
-
-def _describe(kind: str, model: nn.Module) -> str:
-    return f"{kind}, {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters"
-
-
-def scadc_spec(checkpoint: Mapping[str, Any], build: Builder | None = None) -> ExportSpec:
-    """SCADC from a train-depth checkpoint (:mod:`depthseg.completion.export`): inputs ``stereo``, ``lidar``,
-    ``sparse`` ``[B, 1, H, W]`` metres; outputs ``depth`` and ``confidence`` ``[B, 1, H, W]``."""
-    from depthseg.completion.export import scadc_spec as spec  # torch only when it runs
-
-    return spec(checkpoint, build)
-
-
-#: model name -> spec function ``(checkpoint, build=None) -> ExportSpec``.
-EXPORTS: dict[str, Callable[..., ExportSpec]] = {
-    "ssma": ssma_spec,
-    "adapnet": adapnet_spec,
-    "scadc": scadc_spec,
-}
-
-
-def export_onnx(name: str, checkpoint: str | Path, out: str | Path, *, build: Builder | None = None,
+def export_onnx(spec_of: SpecFunction, checkpoint: str | Path, out: str | Path, *,
                 size: tuple[int, int] = DEFAULT_SIZE, check: bool = True, overwrite: bool = False,
                 opset: int | None = None) -> ExportResult:
-    """Export model ``name`` of a training checkpoint to ONNX (dynamic batch, height and width) at ``out``.
+    """Export the model ``spec_of`` makes of a checkpoint to ONNX (dynamic batch, height and width) at ``out``.
 
     The graph is traced at batch 2 and ``size`` (height, width). With ``check`` and onnxruntime installed, the
     ONNX model is run beside PyTorch at that shape and at batch 1 and an odd size (``size`` + (5, 3)), and a
     difference above ``1e-4 * max(1, max |logit|)`` is an error; the file is written (atomically) only after that.
 
     Raises:
-        DepthsegError: unknown name, unreadable checkpoint, a config that does not build the model, an existing
-            ``out`` without ``overwrite``, missing ONNX packages, or a failed check.
+        DepthsegError: an existing ``out`` without ``overwrite`` (said before the checkpoint is read), a size below
+            16 or not a multiple of the spec's ``trace_multiple``, a checkpoint ``spec_of`` refuses, missing ONNX
+            packages, or a failed check.
     """
-    if name not in EXPORTS:
-        raise DepthsegError(f"unknown model {name!r} to export; choose one of {', '.join(EXPORTS)}")
     out = Path(out)
     if out.exists() and not overwrite:
         raise DepthsegError(f"{out}: exists (use --overwrite to replace it)")
     if min(size) < 16:
         raise DepthsegError(f"export size {size[0]}x{size[1]} is too small (at least 16x16)")
-    from depthseg.engine.checkpoint import load_checkpoint
-
-    state = load_checkpoint(checkpoint)
-    try:
-        spec = EXPORTS[name](state, build)
-    except DepthsegError as e:
-        raise DepthsegError(f"{checkpoint}: {e}") from None
+    spec = spec_of(Path(checkpoint))
+    m = spec.trace_multiple
+    if size[0] % m or size[1] % m:
+        fit = f"{-(-size[0] // m) * m}x{-(-size[1] // m) * m}"
+        raise DepthsegError(f"--size {size[0]}x{size[1]}: the {spec.description.split(',')[0]} is traced at a height "
+                            f"and width that are multiples of {m}, e.g. {fit} (the exported graph takes any size)")
     data = _to_onnx(spec, size, opset)
     if check:
         result = _check(spec, data, size, out)

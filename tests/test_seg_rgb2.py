@@ -17,9 +17,9 @@ from depthseg.data.layout import DatasetLayout
 from depthseg.engine.config import ConfigError, config_to_dict, load_config
 from depthseg.engine.trainer import fit
 from depthseg.errors import DepthsegError
-from depthseg.segmentation.build import model_from_checkpoint
+from depthseg.segmentation.checkpoint import load_segmenter
 from depthseg.segmentation.config import SegConfig
-from depthseg.segmentation.inference import load_segmenter
+from depthseg.segmentation.inference import load_predictor
 from depthseg.segmentation.tasks import SegmentationTask
 from tests.seg_fixtures import make_tiny_layout
 from tests.test_seg_tasks import _TINY, REPO
@@ -58,11 +58,11 @@ def _encoder(state: dict, prefix: str) -> dict:
 
 def test_both_encoders_are_their_rgb_experts(rgb2):
     _, _, (a, b), run = rgb2
-    seg = model_from_checkpoint(run / "checkpoints" / "last.pt")
+    seg = load_segmenter(run / "checkpoints" / "last.pt")
     assert seg.config.fusion.second_input == "rgb" and seg.modality == "rgb" and seg.depth_source == ""
     assert seg.model.depth_encoder.body.conv1.in_channels == 3
     state = seg.model.state_dict()
-    experts = [_encoder(model_from_checkpoint(p).model.state_dict(), "encoder.") for p in (a, b)]
+    experts = [_encoder(load_segmenter(p).model.state_dict(), "encoder.") for p in (a, b)]
     assert any(not torch.equal(experts[0][k], experts[1][k]) for k in experts[0])  # two seeds, two experts
     for prefix, expert in (("rgb_encoder.", experts[0]), ("depth_encoder.", experts[1])):
         encoder = _encoder(state, prefix)  # weights and BatchNorm statistics as the frozen expert had them
@@ -80,13 +80,13 @@ def test_reads_no_depth(rgb2):
     bare = tmp / "bare"
     shutil.copytree(data, bare, ignore=shutil.ignore_patterns("depth", "calib"))
     ckpt = run / "checkpoints" / "last.pt"
-    seg = model_from_checkpoint(ckpt)
+    seg = load_segmenter(ckpt)
     batch = {k: v[None] for k, v in seg.dataset(bare, "val")[0].items()}
     assert "depth" not in batch
     with torch.no_grad():
         logits = seg(batch)
         assert torch.equal(logits, seg.model(batch["rgb"], batch["rgb"])["out"])
-    predictor = load_segmenter(ckpt)
+    predictor = load_predictor(ckpt)
     assert not predictor.needs_depth and predictor.info["modality"] == "rgb"
     frame = DatasetLayout(data).read_split("val")[0]
     assert (predictor(DatasetLayout(bare), frame, (48, 96)) == logits[0].argmax(0).numpy()).mean() > 0.95
@@ -145,13 +145,11 @@ def test_contradictory_configs_are_refused(rgb2):
 
 @pytest.mark.skipif(not all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript")),
                     reason="onnx/onnxscript not installed")
-def test_export_has_one_rgb_input(rgb2):
-    from depthseg.export import export_onnx
-    from depthseg.segmentation.build import build_from_config
-
+def test_export_has_one_rgb_input(rgb2, capsys):
     tmp, _, _, run = rgb2
-    # the segmentation builder hook (`depthseg export` does not pass it yet, see depthseg.export)
-    result = export_onnx("ssma", run / "checkpoints" / "best.pt", tmp / "rgb2.onnx", build=build_from_config,
-                         size=(48, 96))
-    assert result.spec.input_names == ("rgb",) and result.spec.input_channels == (3,)
-    assert (tmp / "rgb2.onnx").is_file() and (result.checked or "not installed" in result.note)
+    out = tmp / "rgb2.onnx"
+    assert main(["export", "ssma", "--checkpoint", str(run / "checkpoints" / "best.pt"), "--out", str(out),
+                 "--size", "48x96"]) == 0
+    printed = capsys.readouterr().out
+    assert "SSMA reading rgb and rgb" in printed and "inputs rgb [B,3,H,W])" in printed and out.is_file()
+    assert "onnxruntime matches PyTorch" in printed or "not installed" in printed

@@ -1,12 +1,16 @@
 """Export a trained model to ONNX (dynamic batch, height and width), checked against PyTorch with onnxruntime.
 
-The checkpoint is a training checkpoint (``model`` state dict and ``config``); the model is rebuilt from its
-config, its weights loaded strictly. With onnxruntime installed the ONNX model is run beside PyTorch at the
-export size and at an odd size, and the file is written only if they agree; without it the file is written and
-the command says it was not checked. ONNX packages: ``pip install 'depthseg[onnx]'``.
+The checkpoint is a training checkpoint: ``train-seg``'s for ``adapnet`` and ``ssma``, ``train-depth``'s for
+``scadc``; the model is rebuilt from its config by the model's own loader, its weights loaded strictly. With
+onnxruntime installed the ONNX model is run beside PyTorch at the export size and at an odd size, and the file is
+written only if they agree; without it the file is written and the command says it was not checked. The inputs
+are what the network sees: adapnet and ssma take the normalised image ``rgb`` and/or the encoded ``depth``
+[B,C,H,W] (as the checkpoint's config encodes it) and give ``out`` logits [B,19,H,W]; scadc takes ``stereo``,
+``lidar``, ``sparse`` [B,1,H,W] metres and gives ``depth`` and ``confidence``. ONNX packages:
+``pip install 'depthseg[onnx]'``.
 
 examples:
-  depthseg export ssma --checkpoint runs/ssma/checkpoints/best.pt --out ssma.onnx
+  depthseg export ssma --checkpoint runs/demo/train/ssma_scadc/checkpoints/best.pt --out ssma.onnx
   depthseg export adapnet --checkpoint runs/rgb/checkpoints/last.pt --out rgb.onnx --size 384x768
 """
 
@@ -14,11 +18,36 @@ from __future__ import annotations
 
 import argparse
 import re
+from pathlib import Path
 
 from depthseg.errors import DepthsegError
-from depthseg.export import DEFAULT_SIZE, EXPORTS
+from depthseg.export import DEFAULT_SIZE, ExportSpec, SpecFunction
 
-HELP = "export a trained model (ssma, adapnet, ...) to ONNX, checked with onnxruntime"
+HELP = "export a trained model (ssma, adapnet, scadc) to ONNX, checked with onnxruntime"
+
+
+# each family's spec imports torch: only when the command runs
+def _adapnet(checkpoint: Path) -> ExportSpec:
+    from depthseg.segmentation.export import adapnet_spec
+
+    return adapnet_spec(checkpoint)
+
+
+def _ssma(checkpoint: Path) -> ExportSpec:
+    from depthseg.segmentation.export import ssma_spec
+
+    return ssma_spec(checkpoint)
+
+
+def _scadc(checkpoint: Path) -> ExportSpec:
+    from depthseg.completion.export import scadc_spec
+
+    return scadc_spec(checkpoint)
+
+
+#: the registry of exportable models: name -> spec of a checkpoint (``depthseg.segmentation.export``,
+#: ``depthseg.completion.export``).
+EXPORTS: dict[str, SpecFunction] = {"ssma": _ssma, "adapnet": _adapnet, "scadc": _scadc}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -26,8 +55,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", required=True, help="training checkpoint (.pt)")
     p.add_argument("--out", required=True, help="ONNX file to write")
     p.add_argument("--size", default=f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}", metavar="HxW",
-                   help="height x width of the example input traced and checked (the graph stays dynamic); "
-                        "default %(default)s")
+                   help="height x width of the example input traced and checked (the graph stays dynamic; "
+                        "adapnet and ssma: multiples of 16); default %(default)s")
     p.add_argument("--no-check", action="store_true", help="skip the onnxruntime comparison")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
 
@@ -38,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     m = re.fullmatch(r"(\d+)x(\d+)", args.size)
     if not m:
         raise DepthsegError(f"--size {args.size!r}: expected HxW, e.g. 384x768")
-    result = export_onnx(args.model, args.checkpoint, args.out, size=(int(m[1]), int(m[2])),
+    result = export_onnx(EXPORTS[args.model], args.checkpoint, args.out, size=(int(m[1]), int(m[2])),
                          check=not args.no_check, overwrite=args.overwrite)
     print(f"wrote {result.path} ({result.spec.description}; inputs "
           f"{', '.join(f'{n} [B,{c},H,W]' for n, c in zip(result.spec.input_names, result.spec.input_channels))})")

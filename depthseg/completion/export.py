@@ -1,22 +1,23 @@
 """The ``scadc`` entry of the ONNX export (``depthseg export scadc --checkpoint C --out scadc.onnx``).
 
-:func:`scadc_onnx_parts` gives what an exporter needs from a ``depthseg train-depth`` checkpoint: the network in
-its inference form (BatchNorm folded, heads collapsed; contiguous memory format) wrapped to return two tensors
-``depth [B,1,H,W]`` (metres) and ``confidence [B,1,H,W]`` (M_lidar), example inputs, input names and dynamic
-axes (batch, height, width; any H and W, padded to multiples of 4 inside and cropped back).
-:func:`scadc_spec` is the same as the :class:`depthseg.export.ExportSpec` of the export registry
-(``EXPORTS["scadc"] = scadc_spec``).
+:func:`scadc_spec` is the :class:`depthseg.export.ExportSpec` of a ``depthseg train-depth`` checkpoint, over SCADC's
+one checkpoint loader (:func:`depthseg.completion.task.load_trained`): the network in its inference form (BatchNorm
+folded, heads collapsed; contiguous memory format) wrapped to return two tensors ``depth [B,1,H,W]`` (metres) and
+``confidence [B,1,H,W]`` (M_lidar) from ``stereo``, ``lidar`` and ``sparse`` ``[B,1,H,W]`` metres (any H and W,
+padded to multiples of 4 inside and cropped back). :func:`scadc_onnx_parts` gives the same module of a loaded
+checkpoint dict with example inputs and dynamic axes.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
 
-from depthseg.errors import DepthsegError
+from depthseg.export import ExportSpec, describe
 
 INPUT_NAMES = ("stereo", "lidar", "sparse")
 OUTPUT_NAMES = ("depth", "confidence")
@@ -34,21 +35,11 @@ class DepthAndConfidence(nn.Module):
         return out.depth, out.confidence
 
 
-def _network(checkpoint: Mapping[str, Any]) -> nn.Module:
-    from depthseg.completion.task import model_from_config
+def inference_module(net: nn.Module) -> DepthAndConfidence:
+    """The export module of a SCADC network: its inference form (a copy) returning ``(depth, confidence)``."""
     from scadc.inference import optimize_for_inference
 
-    config, state = checkpoint.get("config"), checkpoint.get("model")
-    if not isinstance(config, Mapping) or "model" not in config or not isinstance(state, Mapping):
-        raise DepthsegError("not a depthseg train-depth checkpoint (needs 'config' with a 'model' section and "
-                            "'model' weights)")
-    try:
-        net = model_from_config(config)
-        net.load_state_dict(state, strict=True)
-    except (ValueError, RuntimeError) as e:
-        raise DepthsegError(f"the checkpoint's weights do not fit its SCADC config ({str(e).splitlines()[0]})") \
-            from None
-    return optimize_for_inference(net.eval(), channels_last=False)
+    return DepthAndConfidence(optimize_for_inference(net, channels_last=False)).eval()
 
 
 def example_inputs(batch: int = 1, height: int = 128, width: int = 416, seed: int = 0) -> tuple[torch.Tensor, ...]:
@@ -66,17 +57,22 @@ def scadc_onnx_parts(checkpoint: Mapping[str, Any]):
     Raises:
         DepthsegError: the dict is not a train-depth checkpoint or its weights do not fit its config.
     """
-    module = DepthAndConfidence(_network(checkpoint)).eval()
+    from depthseg.completion.task import network_of_checkpoint
+
+    module = inference_module(network_of_checkpoint(checkpoint))
     axes = {name: {0: "batch", 2: "height", 3: "width"} for name in (*INPUT_NAMES, *OUTPUT_NAMES)}
     return module, example_inputs(), INPUT_NAMES, axes
 
 
-def scadc_spec(checkpoint: Mapping[str, Any], build: Any = None):
-    """The export registry's spec (:class:`depthseg.export.ExportSpec`) of a train-depth checkpoint; ``build`` is
-    unused (the checkpoint's config builds the network)."""
-    from depthseg.export import ExportSpec
+def scadc_spec(checkpoint: Path) -> ExportSpec:
+    """The export spec of a train-depth checkpoint file (the ``scadc`` entry of ``depthseg export``).
 
-    module, _, names, _ = scadc_onnx_parts(checkpoint)
-    params = sum(p.numel() for p in module.parameters())
-    return ExportSpec(module, (1, 1, 1), names, OUTPUT_NAMES,
-                      f"SCADC, {params / 1e6:.2f} M parameters (inference form)")
+    Raises:
+        DepthsegError: not a train-depth checkpoint (naming the file).
+    """
+    from depthseg.completion.task import load_trained
+
+    net, state = load_trained(checkpoint)
+    module = inference_module(net)
+    return ExportSpec(module, (1, 1, 1), INPUT_NAMES, OUTPUT_NAMES,
+                      describe(f"SCADC (inference form), step {int(state.get('step', 0))}", module))

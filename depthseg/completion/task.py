@@ -21,6 +21,7 @@ from torchmetrics import Metric
 
 from depthseg.completion.data import ScadcDataConfig, ScadcFrames
 from depthseg.completion.metrics import ConfidenceSummary, RegionRMSE
+from depthseg.engine.checkpoint import load_weights_only
 from depthseg.engine.config import TrainConfig
 from depthseg.engine.task import TOTAL
 from depthseg.errors import DepthsegError
@@ -55,22 +56,37 @@ def model_from_config(config: Mapping) -> nn.Module:
     return build_scadc(SCADCConfig.from_dict(dict(config["model"])))
 
 
+def network_of_checkpoint(state: Mapping) -> nn.Module:
+    """The network of a loaded ``train-depth`` checkpoint dict with its weights (strict), on the CPU.
+
+    Raises:
+        DepthsegError: the dict is not a train-depth checkpoint (needs ``config`` with a ``model`` section and
+            ``model`` weights that fit it; the first line of the reason).
+    """
+    try:
+        config = state["config"]
+        model = model_from_config(config)
+        model.load_state_dict(state["model"], strict=True)
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        first = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
+        raise DepthsegError(f"not a depthseg train-depth checkpoint ({first})") from None
+    return model
+
+
 def load_trained(path: str | Path) -> tuple[nn.Module, dict]:
     """The network of a ``train-depth`` checkpoint with its weights (strict), on the CPU, and the checkpoint dict
-    (its ``config``, ``step``, ...).
+    (its ``config``, ``step``, ...): SCADC's one checkpoint loader (the ``scadc`` depth source, the export).
 
     Raises:
         DepthsegError: ``path`` is not a train-depth checkpoint (naming it and the first line of the reason).
     """
+    state = load_weights_only(path)
+    if not isinstance(state, Mapping):
+        raise DepthsegError(f"{path}: not a depthseg train-depth checkpoint (a {type(state).__name__})")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        config = state["config"]
-        model = model_from_config(config)
-        model.load_state_dict(state["model"], strict=True)
-    except (KeyError, TypeError, ValueError, RuntimeError, OSError) as e:
-        first = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
-        raise DepthsegError(f"{path}: not a depthseg train-depth checkpoint ({first})") from None
-    return model, state
+        return network_of_checkpoint(state), state
+    except DepthsegError as e:
+        raise DepthsegError(f"{path}: {e}") from None
 
 
 class ScadcTask:
