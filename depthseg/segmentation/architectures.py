@@ -16,8 +16,9 @@ An :class:`Architecture` is everything the code around a segmenter knows of it, 
 
 :data:`ARCHITECTURES` maps ``model.arch`` to its object; :func:`architecture` picks a config's. Training
 (:mod:`~depthseg.segmentation.tasks`), the checkpoint loader (:mod:`~depthseg.segmentation.checkpoint`),
-inference and export ask these objects, so that a new segmenter is a new class here (and its name in
-``ModelConfig.arch``).
+inference and export ask these objects, so that a new segmenter is a new class here, plus its name in
+``ModelConfig.arch`` (and, if it reads a new combination of inputs, :attr:`SegConfig.modality` and the config's
+consistency checks, which stay with the config: it does not import the models).
 """
 
 from __future__ import annotations
