@@ -90,7 +90,7 @@ def test_a_checkpoint_of_another_model_is_refused_in_one_line(runs, capsys) -> N
                                      "multiples of 16, e.g. 32x112" in err
     assert main(["export", "ssma", "--checkpoint", str(ckpts["rgb"]), "--out", str(tmp / "x.onnx")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"{ckpts['rgb']}: a AdapNet++ checkpoint" in err
+    assert err.count("\n") == 1 and f"{ckpts['rgb']}: its model.arch is adapnet_pp (AdapNet++), not ssma" in err
     assert "export it as `depthseg export adapnet`" in err
     assert main(["export", "scadc", "--checkpoint", str(ckpts["ssma"]), "--out", str(tmp / "x.onnx")]) == 2
     err = capsys.readouterr().err

@@ -70,7 +70,7 @@ def segmenter_spec(checkpoint: str | Path, name: str) -> ExportSpec:
         other = [n for n, a in ARCH_OF.items() if a == arch.name]
         fix = (f"export it as `depthseg export {other[0]}`" if other else
                f"export takes {' and '.join(sorted(set(ARCH_OF.values())))} checkpoints")
-        raise DepthsegError(f"{checkpoint}: a {arch.title} checkpoint (model.arch {arch.name}), not {name}; {fix}")
+        raise DepthsegError(f"{checkpoint}: its model.arch is {arch.name} ({arch.title}), not {ARCH_OF[name]}; {fix}")
     inputs, channels = segmenter.inputs, arch.input_channels(cfg)
     names = tuple(dict.fromkeys(inputs))  # each input once, in the network's order
     what = arch.title if len(names) == len(inputs) else f"{arch.title} reading {' and '.join(inputs)}"
