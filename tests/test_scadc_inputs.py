@@ -15,7 +15,8 @@ from depthseg.completion.data import ScadcDataConfig
 from depthseg.completion.inputs import DEFAULT_LIDAR, DEFAULT_STEREO
 from depthseg.engine.config import ConfigError, config_to_dict, load_config
 from depthseg.pipeline.kitti import KittiStages
-from depthseg.segmentation.build import build_model, dataset_options, read_checkpoint
+from depthseg.segmentation.architectures import architecture
+from depthseg.segmentation.checkpoint import read_checkpoint
 from depthseg.segmentation.config import DataConfig, JointConfig, ModelConfig, SegConfig
 from tests.seg_fixtures import make_tiny_layout
 
@@ -37,7 +38,7 @@ def test_each_input_has_one_name_and_one_default_everywhere():
 def test_stage3_reads_its_inputs_from_joint_stereo_and_lidar():
     config = REPO / "configs" / "scadc_ssma_synth.yaml"
     cfg = load_config(SegConfig, config, ["joint.stereo=psmnet", "joint.lidar=ssdc"])
-    raw = dataset_options(cfg)["raw_maps"]
+    raw = architecture(cfg).dataset_options(cfg)["raw_maps"]
     assert (raw["stereo"], raw["lidar"]) == ("depth/psmnet", "depth/ssdc")
     with pytest.raises(ConfigError, match="joint.stereo_source"):
         load_config(SegConfig, config, ["joint.stereo_source=psmnet"])
@@ -45,13 +46,13 @@ def test_stage3_reads_its_inputs_from_joint_stereo_and_lidar():
 
 def test_a_checkpoint_written_under_the_old_joint_names_still_evaluates(tmp_path):
     data = make_tiny_layout(tmp_path / "data", n_train=1, n_val=1)
-    cfg = SegConfig(model=ModelConfig(backbone="resnet18", width=0.125, weights="none"),
+    cfg = SegConfig(model=ModelConfig(backbone="resnet18", width=0.125, weights_backbone="none"),
                     data=DataConfig(root=str(data), depth_source=""))
     config = config_to_dict(cfg)
     joint = config["joint"]
     joint["stereo_source"], joint["lidar_source"] = joint.pop("stereo"), joint.pop("lidar")  # as written before
     ckpt = tmp_path / "old.pt"
-    torch.save({"model": build_model(cfg).state_dict(), "config": config, "step": 3}, ckpt)
+    torch.save({"model": architecture(cfg).build(cfg).state_dict(), "config": config, "step": 3}, ckpt)
     _, loaded = read_checkpoint(ckpt)
     assert (loaded.joint.stereo, loaded.joint.lidar) == (DEFAULT_STEREO, DEFAULT_LIDAR)
     assert main(["evaluate-seg", "--checkpoint", str(ckpt), "--data", str(data), "--out", str(tmp_path / "e")]) == 0
