@@ -82,9 +82,27 @@ def test_d1_counts_per_image_and_pooled():
     bad, n = d1_counts(torch.cat([disp, torch.tensor([[[0.0, 0, 0, 0, 0]]])]),
                        torch.cat([gt, torch.tensor([[[0.0, 0, 0, 0, 9.0]]])]))
     assert (bad / n).tolist() == [0.5, 1.0] and bad.sum() / n.sum() == pytest.approx(3 / 5)
-    assert d1_all(np.zeros((1, 3)), np.array([[2.5, 3.0, 10.0]])) == 1.0  # missing counts as bad
+    assert d1_all(np.zeros((1, 3)), np.array([[2.5, 3.0, 10.0]])) == 1.0  # missing: -1 px, bad for gt > 2 px
     assert np.isnan(d1_all(disp.numpy(), np.zeros((1, 1, 5))))
     assert d1_all(disp.numpy(), gt.numpy(), (disp > 0).numpy()) == pytest.approx(1 / 3)  # estimated pixels only
+
+
+def test_d1_scores_a_pixel_the_fill_leaves_empty_as_an_estimate_of_minus_one_px():
+    # the stereo devkit interpolates the background, then scores a pixel still empty as the estimate -1 px: an
+    # outlier only where |d_gt + 1| > 3 px (and 5 %), i.e. where the true disparity is above 2 px
+    gt = torch.tensor([[8.0, 8.0, 8.0, 8.0],
+                       [1.5, 2.0, 2.5, 40.0],  # gt of the row that stays empty: far (< 2 px, = 2 px) and near
+                       [8.0, 8.0, 8.0, 8.0]], dtype=torch.float64)
+    disp = torch.tensor([[8.0, 8.0, 8.0, 8.0],
+                         [0.0, 0.0, 0.0, 0.0],  # an empty row between two rows with estimates
+                         [8.0, 8.0, 8.0, 8.0]], dtype=torch.float64)
+    filled = fill_disparity(disp)
+    assert (filled[1] == 0).all()  # the devkit's fill leaves it empty
+    bad, n = d1_counts(filled, gt)
+    assert n.item() == 12 and bad.item() == 2  # 2.5 px (3.5 px off) and 40 px; 1.5 and 2 px are within 3 px of -1
+    assert d1_all(filled, gt) == pytest.approx(2 / 12)
+    unfilled = torch.tensor([[0.0, 0.0], [5.0, 0.0]], dtype=torch.float64)  # unfilled holes are scored alike
+    assert d1_counts(unfilled, torch.tensor([[1.0, 30.0], [5.0, 2.1]], dtype=torch.float64))[0].item() == 2
 
 
 def test_kitti_crop_is_bottom_centre_1216x352():

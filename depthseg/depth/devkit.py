@@ -17,8 +17,10 @@ their code is the same apart from the space it works in:
   neighbour (:func:`fill_disparity`). D1 uses this.
 
 Pixels that the fill leaves empty keep 0 (the project's "unknown"). The devkits score such pixels with their
-invalid marker, -1; :func:`d1_counts` counts them as outliers (what -1 px gives for every true disparity above
-2 px) and :func:`depthseg.depth.metrics.depth_errors` scores them as -1 m (see there).
+invalid marker, -1, as if it were an estimate: :func:`d1_counts` scores them as an estimate of -1 px (an outlier
+only where ``|d_gt + 1|`` exceeds both thresholds, i.e. where the true disparity is above 2 px: ground truth nearer
+than about 190 m at KITTI's focal length and baseline) and :func:`depthseg.depth.metrics.depth_errors` scores them
+as -1 m (see there).
 
 **D1** (stereo 2015): a pixel with ground truth is an outlier when ``|d - d_gt| > 3 px`` and ``> 5 % of d_gt``.
 The benchmark pools pixels over all frames (outliers of all frames / ground-truth pixels of all frames);
@@ -47,6 +49,7 @@ ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
 KITTI_CROP_HW = (352, 1216)  # KITTI Depth Completion val_selection_cropped: height, width
 D1_ABS_PX = 3.0
 D1_REL = 0.05
+DEVKIT_INVALID = -1.0  # the devkits' value of a pixel without an estimate, scored like one
 
 
 def _known(x: torch.Tensor) -> torch.Tensor:
@@ -141,12 +144,14 @@ def d1_counts(disp: torch.Tensor, gt_disp: torch.Tensor,
               mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """KITTI stereo 2015 D1 outliers and ground-truth pixels, per image.
 
-    Every ground-truth pixel is scored. Fill ``disp`` with :func:`fill_disparity` first for the benchmark's
-    figure; without it a missing estimate is an outlier ("holes as outliers"). To score only the pixels with an
-    estimate, put ``disp > 0`` into ``mask``.
+    Every ground-truth pixel is scored, a missing estimate as the stereo devkit scores a pixel its fill left empty:
+    as an estimate of -1 px (its invalid marker: ``disparityErrorsOutlier`` of ``evaluate_scene_flow.cpp``
+    compares ``D_ipol.getDisp``, -1 there, with the ground truth), so it is an outlier only where the true
+    disparity is above 2 px. Fill ``disp`` with :func:`fill_disparity` first for the benchmark's figure; without it
+    every hole is scored that way. To score only the pixels with an estimate, put ``disp > 0`` into ``mask``.
 
     Args:
-        disp: ``[..., H, W]`` estimated disparity, pixels, <= 0 or NaN = missing (an outlier).
+        disp: ``[..., H, W]`` estimated disparity, pixels, <= 0 or NaN = missing (scored as -1 px).
         gt_disp: ``[..., H, W]`` ground truth, pixels, 0 = none.
         mask: optional bool, broadcastable with them, restricting the pixels scored.
 
@@ -157,9 +162,9 @@ def d1_counts(disp: torch.Tensor, gt_disp: torch.Tensor,
     valid = gt_disp > 0
     if mask is not None:
         valid = valid & mask
-    known = _known(disp)
-    err = (torch.where(known, disp, 0) - gt_disp).abs()
-    bad = valid & (~known | ((err > D1_ABS_PX) & (err > D1_REL * gt_disp)))
+    estimate = torch.where(_known(disp), disp, DEVKIT_INVALID)
+    err = (estimate - gt_disp).abs()
+    bad = valid & (err > D1_ABS_PX) & (err > D1_REL * gt_disp)
     return bad.sum((-2, -1)), valid.sum((-2, -1))
 
 
