@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from depthseg.depth.metrics import KITTI, SCADC, SSDC, depth_errors
-from depthseg.depth.regions import region_masks, stacked_region_masks, top_lidar_row, upper_scene_mask
+from depthseg.geometry.regions import region_masks, stacked_region_masks, top_lidar_row, upper_scene_mask
 
 
 def _scalars(d):

@@ -5,7 +5,8 @@ import math
 import pytest
 import torch
 
-from depthseg.depth.metrics import DepthErrorMetric, depth_errors
+from depthseg.depth.metrics import depth_errors
+from depthseg.depth.val_metric import DepthErrorMetric
 
 
 def _batch(seed, B=2, H=12, W=10):

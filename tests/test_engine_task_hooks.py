@@ -47,11 +47,6 @@ class Misspelt(ToyTask):
         return self.val_dataset()
 
 
-class OldValidate(ToyTask):
-    def validate(self, model, ctx):
-        return {}
-
-
 class HalfValidation:
     def build_model(self):
         return nn.Linear(1, 1)
@@ -83,8 +78,6 @@ class WithHelpers(ToyTask):
     (Misspelt, "task Misspelt: 'val_datset' is not a task hook (name helper methods with a leading underscore; "
                "valid hooks: build_model, train_dataset, training_step, collate_fn, param_groups, on_train_mode, "
                "init_sources, val_dataset, val_metrics, validation_step)"),
-    (OldValidate, "task OldValidate: 'validate' is not a task hook (the validate(model, ctx) hook was replaced by "
-                  "val_dataset, val_metrics and validation_step;"),
     (HalfValidation, "task HalfValidation: validation needs val_dataset, val_metrics, validation_step; val_metrics, "
                      "validation_step missing"),
 ])

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError
+from depthseg.geometry.regions import upper_scene_mask
 from depthseg.segmentation.evaluate import EvalFrame, evaluate_predictions, format_table
 from depthseg.segmentation.metrics import SegMetrics, fixed_list_scores, gt_classes, scores_from_confusion
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from depthseg.depth.metrics import d1_all
+from depthseg.depth.devkit import d1_all
 from depthseg.depth.stereo import SGBMParams, compute_disparity, disparities_for_width, fill_background
 from depthseg.geometry.disparity import depth_to_disparity
 from depthseg.synth.scene import BUS, TRUCK

@@ -11,9 +11,9 @@ import pytest
 
 from depthseg import cli
 from depthseg.cli.synth import parse_size
-from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError
 from depthseg.geometry.projection import project_velodyne
+from depthseg.geometry.regions import upper_scene_mask
 from depthseg.io.calibration import read_raw_calib
 from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_rgb

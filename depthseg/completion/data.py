@@ -8,7 +8,7 @@ A sample (one dict, every map ``[1, h, w] float32`` unless said otherwise):
 * ``target``: ground truth, metres, 0 = unknown, from ``groundtruth/`` or ``dense/`` (``data.target``);
 * ``guide``: M_g of the (augmented) sparse mask, in [0, 1] (:func:`scadc.losses.guide_confidence`);
 * ``upper``: ``[1, h, w] bool``, the upper scene (above each column's top lidar return,
-  :mod:`depthseg.depth.regions`), for validation by region.
+  :mod:`depthseg.geometry.regions`), for validation by region.
 
 Geometry, in this order: an optional resize of the whole frame to ``data.resize``; in training the released
 augmentation (scale s in [scale_min, scale_max] with every depth divided by s, rotation within +-rotate_deg, crop,
@@ -36,8 +36,8 @@ import torch
 from torch.utils.data import Dataset
 
 from depthseg.data.layout import DatasetLayout
-from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError
+from depthseg.geometry.regions import upper_scene_mask
 from depthseg.io.depth_png import read_depth_png
 
 _DRIVE_IN_ID = re.compile(r"(\d{4}_\d{2}_\d{2}_drive_\d{4}_sync)")

@@ -4,7 +4,7 @@ For every scored source with a ``depth/<name>-confidence/`` folder (:mod:`depths
 scored frames, pooled over pixels:
 
 * ``mean``, ``std``: of M_lidar over every pixel (a constant map, like the released checkpoint's, has std 0);
-* ``mean_lower``, ``mean_upper``: its mean in the lower and upper scene (:mod:`depthseg.depth.regions`);
+* ``mean_lower``, ``mean_upper``: its mean in the lower and upper scene (:mod:`depthseg.geometry.regions`);
 * ``mean_on_lidar``: its mean on lidar pixels, where the guide M_g is 1, and ``mae_guide_on_lidar`` = mean
   ``|M_lidar - M_g|`` there (agreement with the guide where the guide is certain);
 * ``mae_guide``: mean ``|M_lidar - M_g|`` over every pixel, M_g with the paper's sigma (0.85 px).
@@ -22,8 +22,8 @@ import cv2
 import numpy as np
 
 from depthseg.data.layout import DatasetLayout
-from depthseg.depth.regions import upper_scene_mask
 from depthseg.depth.scadc_source import confidence_folder, decode_confidence
+from depthseg.geometry.regions import upper_scene_mask
 from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_png_unchanged
 

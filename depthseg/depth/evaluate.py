@@ -7,7 +7,7 @@ Ground truth kinds (a folder of KITTI depth PNGs in the dataset):
 * ``dense``: full-frame ground truth of the synthetic world (``OUT/<DENSE_GT_DIR>/<id>.png``, 0 for sky); with it
   the upper-scene rows report the scene completeness.
 
-Three tables (:data:`TABLES`), each for three regions (all, lower, upper; :mod:`depthseg.depth.regions`):
+Three tables (:data:`TABLES`), each for three regions (all, lower, upper; :mod:`depthseg.geometry.regions`):
 
 * ``kitti``, the KITTI way: depth metrics as the KITTI **depth** devkit computes them (holes filled by its
   ``interpolateBackground``, the nearer neighbour, then every gt pixel scored) and D1 as the **stereo** devkit
@@ -39,9 +39,9 @@ from tqdm import tqdm
 from depthseg.data.layout import DatasetLayout, ground_truth_hint
 from depthseg.depth.devkit import d1_counts, fill_disparity, kitti_crop, one_torch_thread
 from depthseg.depth.metrics import KITTI, SCADC, depth_errors
-from depthseg.depth.regions import REGIONS, stacked_region_masks
 from depthseg.errors import DepthsegError, require_file
 from depthseg.geometry.disparity import depth_to_disparity
+from depthseg.geometry.regions import REGIONS, stacked_region_masks
 from depthseg.io.depth_png import read_depth_png
 
 # Kinds of ground truth and where a dataset keeps them (see depthseg.data.layout).

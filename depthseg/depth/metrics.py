@@ -208,16 +208,3 @@ def depth_errors(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarray,
     }
     return out
 
-
-def __getattr__(name: str):
-    # ``depthseg.depth.metrics.DepthErrorMetric`` without importing torchmetrics (seconds) for every user of the
-    # functional metrics.
-    if name == "DepthErrorMetric":
-        from depthseg.depth.val_metric import DepthErrorMetric
-
-        return DepthErrorMetric
-    if name == "d1_all":  # its old home; D1 lives in depthseg.depth.devkit
-        from depthseg.depth.devkit import d1_all
-
-        return d1_all
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -24,7 +24,7 @@ import torch
 from torchmetrics import Metric
 
 from depthseg.depth.metrics import COMPLETENESS, HOLES, convention_of, depth_errors
-from depthseg.depth.regions import REGIONS, stacked_region_masks
+from depthseg.geometry.regions import REGIONS, stacked_region_masks
 
 
 class DepthErrorMetric(Metric):
@@ -34,7 +34,7 @@ class DepthErrorMetric(Metric):
         convention: ``"kitti"`` (default), ``"ssdc"`` or ``"scadc"`` (:mod:`depthseg.depth.metrics`).
         holes: ``"devkit"`` (default: holes filled as the KITTI depth devkit fills them, every gt pixel scored) or
             ``"estimated"`` (errors over pixels with an estimate only).
-        regions: any of ``"all"``, ``"lower"``, ``"upper"`` (:mod:`depthseg.depth.regions`); ``lower`` and
+        regions: any of ``"all"``, ``"lower"``, ``"upper"`` (:mod:`depthseg.geometry.regions`); ``lower`` and
             ``upper`` need ``sparse_lidar`` in :meth:`update`.
         metrics: the metric names to keep (default: all of the convention's, with the completeness).
     """

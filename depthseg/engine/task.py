@@ -28,9 +28,6 @@ VALIDATION_HOOKS = ("val_dataset", "val_metrics", "validation_step")
 OPTIONAL_HOOKS = ("collate_fn", "param_groups", "on_train_mode", "init_sources", *VALIDATION_HOOKS)
 HOOKS = REQUIRED_HOOKS + OPTIONAL_HOOKS
 
-#: hints for names that were hooks once or are easily confused with one.
-_RENAMED = {"validate": "the validate(model, ctx) hook was replaced by val_dataset, val_metrics and validation_step"}
-
 
 @runtime_checkable
 class Task(Protocol):
@@ -88,9 +85,8 @@ def check_task(task: object) -> None:
     public |= {n for n, v in getattr(task, "__dict__", {}).items() if not n.startswith("_") and _is_method(v)}
     unknown = sorted(public - set(HOOKS))
     if unknown:
-        hint = _RENAMED.get(unknown[0], "name helper methods with a leading underscore")
-        raise DepthsegError(f"task {name}: {unknown[0]!r} is not a task hook ({hint}; valid hooks: "
-                            f"{', '.join(HOOKS)})")
+        raise DepthsegError(f"task {name}: {unknown[0]!r} is not a task hook (name helper methods with a leading "
+                            f"underscore; valid hooks: {', '.join(HOOKS)})")
     present = [h for h in VALIDATION_HOOKS if callable(getattr(task, h, None))]
     if present and len(present) < len(VALIDATION_HOOKS):
         absent = [h for h in VALIDATION_HOOKS if h not in present]

@@ -12,8 +12,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from depthseg.data.layout import DatasetLayout
-from depthseg.depth.regions import top_lidar_row
 from depthseg.errors import DepthsegError
+from depthseg.geometry.regions import top_lidar_row
 from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_rgb
 from depthseg.report.evaluations import ModelGroup

@@ -40,8 +40,8 @@ import numpy as np
 import torch
 
 from depthseg.data.layout import DatasetLayout
-from depthseg.depth.regions import upper_scene_mask
 from depthseg.errors import DepthsegError, KittiFormatError
+from depthseg.geometry.regions import upper_scene_mask
 from depthseg.io.atomic import atomic_write_png
 from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_png_unchanged

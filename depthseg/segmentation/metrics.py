@@ -16,7 +16,7 @@ Conventions (as the Cityscapes and KITTI benchmarks):
   is averaged over the same classes, and a stray prediction of a class absent from the ground truth (listed in
   ``stray``) costs that model its false positives but adds no 0 to its mean.
 * ``pixel_accuracy = trace / sum`` over the labelled pixels.
-* Regions (``depthseg/depth/regions.py``): ``upper`` is above each column's top lidar return, ``lower`` the rest.
+* Regions (``depthseg/geometry/regions.py``): ``upper`` is above each column's top lidar return, ``lower`` the rest.
   ``miou_populated`` of a region is the mean IoU over the classes holding at least 1 % of the region's labelled
   pixels (a region's plain mIoU is noisy when most classes are rare there).
 

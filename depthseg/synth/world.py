@@ -126,7 +126,7 @@ class World:
 
 class ClassShares:
     """Per-class pixel counts of semantics frames, over the whole image and its upper scene (above each column's
-    top lidar return, :func:`depthseg.depth.regions.upper_scene_mask`)."""
+    top lidar return, :func:`depthseg.geometry.regions.upper_scene_mask`)."""
 
     def __init__(self) -> None:
         self.frames = 0
@@ -207,7 +207,7 @@ def write_drive(world: World, layout: WorldLayout, drive: int, split: str,
                 write_depth_png(layout.groundtruth(split, drive, cam, k), gt)
         if (drive, k) in semantics:
             write_semantics(layout, semantics[(drive, k)], left_path, frames[2].label, frames[2].instance)
-            from depthseg.depth.regions import upper_scene_mask  # imports torch: only where a world is written
+            from depthseg.geometry.regions import upper_scene_mask  # imports torch: only where a world is written
 
             upper = upper_scene_mask(sparse_depth(scans[k], calib, 2))
             shares.add(frames[2].label, upper)
