@@ -1,7 +1,9 @@
 """The ``depthseg`` command line: one subcommand a module of this package.
 
-Each module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``. User errors
-(:class:`depthseg.errors.DepthsegError`) are printed as one line on stderr with exit status 2.
+Each module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``; a command that reads a
+config file also defines ``resolve_config(args)`` (the config it runs with, see :func:`resolved_config`). User
+errors (:class:`depthseg.errors.DepthsegError`) are printed as one line on stderr with exit status 2.
+:mod:`depthseg.cli.runners` runs the stages of ``demo`` and ``run``.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from depthseg.cli import (
     add_gt,
@@ -30,6 +33,7 @@ from depthseg.cli import (
     train_seg,
     train_toy,
 )
+from depthseg.engine.config import config_to_dict
 from depthseg.errors import DepthsegError
 
 COMMANDS = {
@@ -63,8 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``depthseg`` and ``python -m depthseg``; returns the exit status."""
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The parsed command line (``args.command`` names the subcommand); exits 2 with argparse's message on a bad
+    one."""
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:
@@ -73,6 +78,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.overrides = [*args.overrides, *extra]
         else:
             parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
+
+
+def resolved_config(argv: Sequence[str]) -> dict[str, Any] | None:
+    """The config a command line runs with, as plain data: its ``--config`` file with the file's ``base:`` merged
+    in and the overrides applied, checked as the command checks it; None for a command without a config.
+
+    Raises:
+        DepthsegError: the config does not load (the message names the file or the key).
+    """
+    args = parse_args(argv)
+    resolve = getattr(COMMANDS[args.command], "resolve_config", None)
+    return None if resolve is None else config_to_dict(resolve(args))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``depthseg`` and ``python -m depthseg``; returns the exit status."""
+    args = parse_args(argv)
     previous = _raise_on_sigterm()
     try:
         return COMMANDS[args.command].run(args)

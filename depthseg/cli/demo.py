@@ -72,6 +72,8 @@ def _prepare(out: Path, overwrite: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from depthseg.cli import resolved_config
+    from depthseg.cli.runners import stage_runner
     from depthseg.pipeline.demo import demo_stages
     from depthseg.pipeline.stages import Pipeline
 
@@ -86,8 +88,8 @@ def run(args: argparse.Namespace) -> int:
         _prepare(out, args.overwrite)
     stages = demo_stages(out, preset, args.seed, args.workers)
     if args.report_only:
-        pipeline = Pipeline(stages, out / "stages", "demo")
-        missing = [s.name for s in stages if (pipeline.record(s) or {}).get("status") != "done"]
+        pipeline = Pipeline(stages, out / "stages", "demo", resolved_config)
+        missing = [s.name for s in stages if getattr(pipeline.record(s), "status", None) != "done"]
         if not (out / MARKER).is_file() or missing:
             raise DepthsegError(f"{out}: --report-only needs a finished demo of these settings; not done: "
                                 f"{', '.join(missing) or 'the whole demo (no demo.json)'}")
@@ -97,9 +99,9 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_json(out / MARKER, {"command": "depthseg demo", "preset": name,
                                      "preset_values": dataclasses.asdict(preset),
                                      "stages": [["depthseg", *s.command()] for s in stages]})
-    pipeline = Pipeline(stages, out / "stages", "demo")
+    pipeline = Pipeline(stages, out / "stages", "demo", resolved_config)
     t0 = time.perf_counter()
-    pipeline.run()
+    pipeline.run(stage_runner())
     seconds = pipeline.seconds()
     summary = _summarise(out, name, preset, args.seed, seconds)
     _print_table(summary)

@@ -7,8 +7,9 @@ reruns what depends on a changed input): match-raw, import-dc (the segmentation 
 SCADC's training), depth (stereo, lidar completion), train-depth (SCADC), depth scadc, evaluate-depth, optional
 Cityscapes pretraining, train-seg (AdapNet++ RGB, the depth expert, SSMA), evaluate-seg, compare.
 
-Training stages run under torchrun with --nproc-per-node processes (launch.nproc_per_node). --plan prints every
-stage's command (and what a run would do with it) without running anything, for a cluster scheduler.
+Training stages run in their own process, under torchrun with --nproc-per-node processes (launch.nproc_per_node)
+when that is above 1. --plan prints every stage's command (and what a run would do with it) without running
+anything, for a cluster scheduler.
 """
 
 from __future__ import annotations
@@ -29,16 +30,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from depthseg.cli import resolved_config
+    from depthseg.cli.runners import stage_runner, torchrun_command
     from depthseg.engine.config import load_config
     from depthseg.errors import DepthsegError
     from depthseg.pipeline.kitti import KittiRunConfig, kitti_stages
-    from depthseg.pipeline.stages import Pipeline, torchrun_command, torchrun_runner
+    from depthseg.pipeline.stages import Pipeline
 
     cfg = load_config(KittiRunConfig, args.config, args.overrides)
     nproc = args.nproc_per_node or cfg.launch.nproc_per_node
     if nproc < 1:
         raise DepthsegError(f"--nproc-per-node must be at least 1, got {nproc}")
-    pipeline = Pipeline(kitti_stages(cfg), Path(cfg.paths.out) / "stages", "run")
+    pipeline = Pipeline(kitti_stages(cfg), Path(cfg.paths.out) / "stages", "run", resolved_config)
     if args.plan:
         for stage, action in pipeline.plan():
             argv = stage.command()
@@ -46,6 +49,6 @@ def run(args: argparse.Namespace) -> int:
                               else ["depthseg", *argv])
             print(f"# {stage.name}: {action}\n{line}")
         return 0
-    pipeline.run(torchrun_runner(nproc))
+    pipeline.run(stage_runner(nproc))
     print(f"\nrun finished: {Path(cfg.paths.out) / 'report' / 'report.md'}")
     return 0

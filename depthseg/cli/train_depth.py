@@ -29,10 +29,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_training_arguments(p)
 
 
-def run(args: argparse.Namespace) -> int:
-    from depthseg.completion.task import ScadcTask, ScadcTrainConfig  # imports torch
+def resolve_config(args: argparse.Namespace):
+    """The config this command line trains with (its file, the file's base, the overrides)."""
+    from depthseg.completion.task import ScadcTrainConfig  # imports torch
 
-    config = load_config(ScadcTrainConfig, args.config, args.overrides)  # once: the file may change during the run
+    return load_config(ScadcTrainConfig, args.config, args.overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    from depthseg.completion.task import ScadcTask, ScadcTrainConfig
+
+    config = resolve_config(args)  # once: the file may change during the run
     status = run_training(args, ScadcTrainConfig, ScadcTask, config=config)
     if status == 0 and config.post.recalibrate_bn and os.environ.get("RANK", "0") == "0":
         from depthseg.completion.recalibrate import recalibrate_checkpoint

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 
 from depthseg.engine.command import add_training_arguments, run_training
+from depthseg.engine.config import load_config
 
 HELP = "train AdapNet++ (RGB or depth) or SSMA (RGB + depth) on a dataset with the training engine"
 
@@ -26,8 +27,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_training_arguments(p)
 
 
-def run(args: argparse.Namespace) -> int:
+def resolve_config(args: argparse.Namespace):
+    """The config this command line trains with (its file, the file's base, the overrides)."""
     from depthseg.segmentation.config import SegConfig  # imports torch: not needed to build the parser
+
+    return load_config(SegConfig, args.config, args.overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    from depthseg.segmentation.config import SegConfig
     from depthseg.segmentation.tasks import SegmentationTask
 
-    return run_training(args, SegConfig, SegmentationTask)
+    return run_training(args, SegConfig, SegmentationTask, config=resolve_config(args))

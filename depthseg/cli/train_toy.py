@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 
 from depthseg.engine.command import add_training_arguments, run_training
+from depthseg.engine.config import load_config
 
 HELP = "train the tiny toy task with the training engine (smoke test for single/multi-GPU set-ups)"
 
@@ -25,7 +26,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_training_arguments(p)
 
 
-def run(args: argparse.Namespace) -> int:
-    from depthseg.engine.toy import ToyConfig, ToyTask  # imports torch: not needed to build the parser
+def resolve_config(args: argparse.Namespace):
+    """The config this command line trains with (its file, the file's base, the overrides)."""
+    from depthseg.engine.toy import ToyConfig  # imports torch: not needed to build the parser
 
-    return run_training(args, ToyConfig, lambda config: ToyTask(config.toy))
+    return load_config(ToyConfig, args.config, args.overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    from depthseg.engine.toy import ToyConfig, ToyTask
+
+    return run_training(args, ToyConfig, lambda config: ToyTask(config.toy), config=resolve_config(args))

@@ -1,15 +1,15 @@
 """A pipeline of ``depthseg`` commands that a rerun continues: finished stages are skipped, an interrupted
 training resumes, and a stage whose command or inputs changed runs again together with everything after it.
 
-Each stage is one ``depthseg`` command line. Its record, ``<state>/<name>.json``, holds the stage's key (a
-hash of its command line, of the contents of the YAML configs it names, of the code that runs it, see
-:func:`code_fingerprint`, and of the keys of the stages it reads from), its status (``running`` or ``done``),
-its seconds and the exit status. A stage is skipped when its record says ``done`` with the same key. Otherwise
-its outputs are removed first, except for an interrupted stage with the same key whose command continues by
-itself (a training stage with ``--resume auto``, a depth stage that keeps the maps it already wrote).
+Each stage is one ``depthseg`` command line. Its record, ``<state>/<name>.json`` (:class:`StageRecord`), holds the
+stage's key (a hash of its command line, of the config it resolves to, see :data:`Resolver`, of the code that runs
+it, see :func:`code_fingerprint`, and of the keys of the stages it reads from), its status (``running`` or
+``done``), its seconds and the exit status. A stage is skipped when its record says ``done`` with the same key.
+Otherwise its outputs are removed first, except for an interrupted stage with the same key whose command continues
+by itself (a training stage with ``--resume auto``, a depth stage that keeps the maps it already wrote).
 
-Training stages can run under torchrun (``nproc_per_node > 1``, one subprocess); every other stage runs in this
-process through :func:`depthseg.cli.main`, the same entry point a user types.
+The pipeline knows no command: the command line passes in how a command's config resolves (the key) and how a
+stage runs (:data:`Runner`; :mod:`depthseg.cli.runners`: trainings in their own process, the rest in-process).
 """
 
 from __future__ import annotations
@@ -19,11 +19,10 @@ import hashlib
 import json
 import shlex
 import shutil
-import subprocess
-import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any, Literal
 
 from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_json
@@ -39,7 +38,7 @@ class Stage:
         outputs: files or folders the stage writes; removed before a rerun with changed inputs.
         after: names of earlier stages whose outputs this one reads (their keys enter this stage's key).
         continues: an interrupted run with the same key continues by itself (no cleaning first).
-        training: a training command: ``--resume auto`` is added, and it may run under torchrun.
+        training: a training command: ``--resume auto`` is added, and the CLI's runner gives it its own process.
         what: one line for the user.
     """
 
@@ -97,17 +96,16 @@ def code_fingerprint(roots: dict[str, Path] | None = None) -> str:
     return digest.hexdigest()[:16]
 
 
-def _config_digests(argv: Sequence[str]) -> list[str]:
-    """The contents' hashes of the YAML files a command line names (``--config F``)."""
-    out = []
-    for arg in argv:
-        if arg.endswith((".yaml", ".yml")) and Path(arg).is_file():
-            out.append(hashlib.sha256(Path(arg).read_bytes()).hexdigest()[:16])
-    return out
+#: Runs one stage's command line (without the program name); returns its exit status.
+Runner = Callable[[Stage, list[str]], int]
+#: The config a command line runs with (after its config file's ``base:`` and the overrides), as plain data; None
+#: for a command without one. It enters the stage's key, so an edit of a base file reruns every stage that
+#: inherits it, and an edit that changes nothing (a comment) reruns none.
+Resolver = Callable[[Sequence[str]], Mapping[str, Any] | None]
 
 
-def stage_keys(stages: Sequence[Stage], salt: str = "") -> dict[str, str]:
-    """Each stage's key: a hash of ``salt`` (the code's fingerprint), its command, the configs it names and the
+def stage_keys(stages: Sequence[Stage], resolve: Resolver, salt: str = "") -> dict[str, str]:
+    """Each stage's key: a hash of ``salt`` (the code's fingerprint), its command, the config it resolves to and the
     keys of the stages it reads from."""
     keys: dict[str, str] = {}
     for s in stages:
@@ -116,37 +114,44 @@ def stage_keys(stages: Sequence[Stage], salt: str = "") -> dict[str, str]:
             raise ValueError(f"stage {s.name} reads from {unknown}, which do not come before it")
         if s.name in keys:
             raise ValueError(f"two stages named {s.name}")
-        blob = json.dumps([salt, s.argv, _config_digests(s.argv), [keys[a] for a in s.after]])
+        blob = json.dumps([salt, s.argv, resolve(s.argv), [keys[a] for a in s.after]], sort_keys=True)
         keys[s.name] = hashlib.sha256(blob.encode()).hexdigest()[:16]
     return keys
 
 
-Runner = Callable[[Stage, list[str]], int]
+@dataclasses.dataclass(frozen=True)
+class StageRecord:
+    """``<state>/<stage>.json``: what the pipeline knows of a stage's last run.
 
+    Attributes:
+        stage: the stage's name. key: its key when it ran (see :func:`stage_keys`).
+        status: ``running`` (started, or stopped before the end) or ``done``.
+        seconds: how long it ran. exit_status: its command's exit status (None while running).
+        command: the command line, ``depthseg`` first.
+    """
 
-def run_in_process(stage: Stage, argv: list[str]) -> int:  # noqa: ARG001
-    from depthseg.cli import main
+    stage: str
+    key: str
+    status: Literal["running", "done"]
+    seconds: float
+    exit_status: int | None
+    command: tuple[str, ...]
 
-    try:
-        return main(argv)
-    except SystemExit as e:  # argparse rejected the command line (it printed why)
-        return e.code if isinstance(e.code, int) else 2
+    @classmethod
+    def read(cls, path: Path) -> StageRecord | None:
+        """The record at ``path``; None when there is none or it is unreadable (cut short: the stage runs again)."""
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            return cls(stage=str(data["stage"]), key=str(data["key"]), status=data["status"],
+                       seconds=float(data["seconds"]), exit_status=data["exit_status"],
+                       command=tuple(data["command"]))
+        except FileNotFoundError:
+            return None
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError):
+            return None
 
-
-def torchrun_runner(nproc_per_node: int) -> Runner:
-    """Run training stages under ``torchrun --standalone`` with ``nproc_per_node`` processes, others in-process."""
-
-    def run(stage: Stage, argv: list[str]) -> int:
-        if not stage.training or nproc_per_node <= 1:
-            return run_in_process(stage, argv)
-        return subprocess.call(torchrun_command(argv, nproc_per_node))
-
-    return run
-
-
-def torchrun_command(argv: Sequence[str], nproc_per_node: int) -> list[str]:
-    return [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={nproc_per_node}",
-            "-m", "depthseg", *argv]
+    def write(self, path: Path) -> None:
+        atomic_write_json(path, {**dataclasses.asdict(self), "command": list(self.command)})
 
 
 class Pipeline:
@@ -159,25 +164,20 @@ class Pipeline:
         salt: enters every key; default :func:`code_fingerprint` (after a code change every stage runs again).
     """
 
-    def __init__(self, stages: Sequence[Stage], state_dir: Path, label: str, salt: str | None = None) -> None:
+    def __init__(self, stages: Sequence[Stage], state_dir: Path, label: str, resolve: Resolver,
+                 salt: str | None = None) -> None:
         self.stages, self.state_dir, self.label = list(stages), Path(state_dir), label
-        self.keys = stage_keys(self.stages, code_fingerprint() if salt is None else salt)
+        self.keys = stage_keys(self.stages, resolve, code_fingerprint() if salt is None else salt)
 
     def record_path(self, stage: Stage) -> Path:
         return self.state_dir / f"{stage.name}.json"
 
-    def record(self, stage: Stage) -> dict | None:
-        path = self.record_path(stage)
-        if not path.is_file():
-            return None
-        try:
-            return json.loads(path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError:
-            return None  # a record cut short: the stage runs again
+    def record(self, stage: Stage) -> StageRecord | None:
+        return StageRecord.read(self.record_path(stage))
 
     def is_done(self, stage: Stage) -> bool:
         rec = self.record(stage)
-        return bool(rec) and rec.get("status") == "done" and rec.get("key") == self.keys[stage.name]
+        return rec is not None and rec.status == "done" and rec.key == self.keys[stage.name]
 
     def plan(self) -> list[tuple[Stage, str]]:
         """What a run would do with each stage: ``skip``, ``continue`` or ``run``. A stage after one that runs
@@ -187,23 +187,24 @@ class Pipeline:
             rec = self.record(s)
             if self.is_done(s):
                 out.append((s, "skip"))
-            elif rec and rec.get("key") == self.keys[s.name] and s.continues:
+            elif rec is not None and rec.key == self.keys[s.name] and s.continues:
                 out.append((s, "continue"))
             else:
                 out.append((s, "run"))
         return out
 
-    def run(self, runner: Runner = run_in_process) -> list[StageResult]:
-        """Run what is not done. Raises :class:`StageFailedError` on the first stage that fails."""
+    def run(self, runner: Runner) -> list[StageResult]:
+        """Run what is not done, each stage through ``runner``. Raises :class:`StageFailedError` on the first stage
+        that fails."""
         self.state_dir.mkdir(parents=True, exist_ok=True)
         results = []
         n = len(self.stages)
         for i, (stage, action) in enumerate(self.plan(), start=1):
             head = f"[{self.label} {i}/{n}] {stage.name}"
             if action == "skip":
-                rec = self.record(stage) or {}
-                print(f"\n{head}: done earlier ({rec.get('seconds', 0):.1f} s), skipped", flush=True)
-                results.append(StageResult(stage.name, float(rec.get("seconds", 0.0)), True))
+                seconds = self.record(stage).seconds
+                print(f"\n{head}: done earlier ({seconds:.1f} s), skipped", flush=True)
+                results.append(StageResult(stage.name, seconds, True))
                 continue
             if action == "run":
                 self._clean(stage)
@@ -230,11 +231,11 @@ class Pipeline:
             elif path.exists() or path.is_symlink():
                 path.unlink()
 
-    def _write(self, stage: Stage, status: str, seconds: float, exit_status: int | None) -> None:
-        atomic_write_json(self.record_path(stage), {
-            "stage": stage.name, "key": self.keys[stage.name], "status": status, "seconds": round(seconds, 3),
-            "exit_status": exit_status, "command": ["depthseg", *stage.command()]})
+    def _write(self, stage: Stage, status: Literal["running", "done"], seconds: float, exit_status: int | None) -> None:
+        StageRecord(stage.name, self.keys[stage.name], status, round(seconds, 3), exit_status,
+                    ("depthseg", *stage.command())).write(self.record_path(stage))
 
     def seconds(self) -> dict[str, float]:
         """Seconds each finished stage took (from the records, so a resumed run reports every stage)."""
-        return {s.name: float((self.record(s) or {}).get("seconds", 0.0)) for s in self.stages}
+        records = {s.name: self.record(s) for s in self.stages}
+        return {name: rec.seconds if rec is not None else 0.0 for name, rec in records.items()}
