@@ -7,7 +7,9 @@ import multiprocessing
 import cv2
 import pytest
 
+import depthseg.data.cityscapes as cityscapes
 import depthseg.data.import_dc as import_dc
+import depthseg.data.importer as importer
 import depthseg.data.match_raw as match_raw
 import depthseg.depth.generate as generate
 from depthseg.errors import DepthsegError
@@ -27,8 +29,10 @@ def test_workers_spawn_with_opencv_single_threaded_and_keep_the_order():
 
 def test_every_tool_uses_the_one_pool():
     assert START_METHOD == "spawn"
-    for module in (match_raw, import_dc, generate):
+    for module in (importer, generate):
         assert module.process_map is process_map, module.__name__
+    for module in (match_raw, import_dc, cityscapes):  # the importers map their frames through the skeleton
+        assert module.Import is importer.Import, module.__name__
 
 
 def test_workers_below_one_are_refused():

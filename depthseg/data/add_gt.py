@@ -10,15 +10,13 @@ The manifest records what was added (per frame and in ``added``), written atomic
 
 from __future__ import annotations
 
-import json
 import shutil
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
 
+from depthseg.data.importer import FrameError, Manifest, created_now, read_manifest
 from depthseg.data.layout import DatasetLayout
-from depthseg.data.match_raw import GROUND_TRUTH, FrameError, check_optional_depth
+from depthseg.data.match_raw import GROUND_TRUTH, check_optional_depth
 from depthseg.errors import DepthsegError, KittiFormatError
 from depthseg.io.atomic import atomic_write_json
 from depthseg.io.mapping import RawFrameRef
@@ -40,25 +38,7 @@ class AddResult:
     replaced: bool
 
 
-def read_manifest(layout: DatasetLayout) -> dict[str, Any]:
-    """The dataset's ``manifest.json``.
-
-    Raises:
-        DepthsegError: missing or not a JSON object with frames.
-    """
-    path = layout.manifest
-    if not path.is_file():
-        raise DepthsegError(f"{path}: not found (is {layout.root} a match-raw or import-dc output?)")
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DepthsegError(f"{path}: not valid JSON ({e})") from None
-    if not isinstance(manifest, dict) or not isinstance(manifest.get("frames"), list):
-        raise DepthsegError(f"{path}: not a dataset manifest (no frames list)")
-    return manifest
-
-
-def _frames(manifest: dict[str, Any], path: Path) -> list[tuple[str, RawFrameRef, tuple[int, int]]]:
+def _frames(manifest: Manifest, path: Path) -> list[tuple[str, RawFrameRef, tuple[int, int]]]:
     out = []
     for f in manifest["frames"]:
         if f.get("outcome") not in IN_DATASET:
@@ -93,7 +73,7 @@ def add_ground_truth(data: str | Path, kind: str, source: str | Path, *, overwri
         raise DepthsegError(f"unknown ground truth {kind!r}; valid: {', '.join(GROUND_TRUTH)}")
     flag, find = GROUND_TRUTH[kind]
     layout = DatasetLayout(data)
-    manifest = read_manifest(layout)
+    manifest = read_manifest(layout.manifest)
     frames = _frames(manifest, layout.manifest)
     source = Path(source)
     if not source.is_dir():
@@ -131,7 +111,7 @@ def add_ground_truth(data: str | Path, kind: str, source: str | Path, *, overwri
     opt = {"groundtruth": "depth_annotated", "dense": "dense_depth"}[kind]
     manifest.setdefault("options", {})[opt] = str(source)
     manifest.setdefault("added", []).append({
-        "kind": kind, "from": str(source), "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "kind": kind, "from": str(source), "created": created_now(),
         "written": len(written), "without": len(without), "problems": problems, "replaced": replaced})
     atomic_write_json(layout.manifest, manifest)
     return AddResult(kind, layout.root / kind, written, without, problems, replaced)

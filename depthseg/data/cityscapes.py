@@ -13,9 +13,10 @@ source), ``depth/cityscapes/`` (depth = baseline * fx / d, KITTI depth PNG; dept
 ``max_depth`` dropped, as is common practice at 300 m) with a ``source.json`` like an external source's,
 ``splits/{train,val}.txt`` and ``manifest.json``. The camera height (the camera JSON's ``extrinsic.z``) is kept in
 the calibration's ``source`` record (``camera_height``), for ``depth.hha_camera_height``. ``--width`` resizes
-everything (image bilinear, labels and depth nearest, K scaled), e.g. 1024 for half resolution. The output is
-staged and published in one rename (:class:`depthseg.io.staging.StagedDir`); an existing output is replaced only
-with ``overwrite``.
+everything (image bilinear, labels and depth nearest, K scaled), e.g. 1024 for half resolution. The importers'
+skeleton (:mod:`depthseg.data.importer`) stages the output and publishes it in one rename; an existing output is
+replaced only with ``overwrite``. The import is strict: the first frame with a missing or bad file stops it, naming
+the file, and nothing is published.
 """
 
 from __future__ import annotations
@@ -28,9 +29,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 import depthseg
+from depthseg.data.importer import MANIFEST, Import
 from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_json, atomic_write_png, atomic_write_text
 from depthseg.io.depth_png import write_depth_png
@@ -41,6 +42,9 @@ from depthseg.io.staging import StagedDir
 #: the depth source folder the import writes (``data.depth_source: cityscapes`` in a config)
 DEPTH_SOURCE = "cityscapes"
 SPLITS = ("train", "val")
+TOOL = "import-cityscapes"
+IMPORTED = "imported"
+BAD = "bad_file"
 _STEM = re.compile(r"^(?P<stem>[a-z_]+_\d{6}_\d{6})_leftImg8bit\.png$")
 
 
@@ -80,6 +84,29 @@ def find_frames(root: Path, split: str) -> list[CityscapesFrame]:
                 root / "disparity" / split / city / f"{stem}_disparity.png",
                 root / "camera" / split / city / f"{stem}_camera.json"))
     return frames
+
+
+@dataclass(frozen=True)
+class FrameOptions:
+    """What every frame's import needs: ``width`` (0 = keep) and ``max_depth`` (metres)."""
+
+    width: int
+    max_depth: float
+
+
+@dataclass
+class FrameRecord:
+    """One frame's import: the manifest's entry (``id``, ``split``, ``city``, ``image``) and its outcome."""
+
+    id: str
+    split: str
+    city: str
+    image: str
+    outcome: str = IMPORTED
+    reason: str | None = None
+
+    def manifest_entry(self) -> dict[str, str]:
+        return {"id": self.id, "split": self.split, "city": self.city, "image": self.image}
 
 
 def read_camera(path: Path) -> tuple[np.ndarray, float, float]:
@@ -143,32 +170,34 @@ def import_cityscapes(root: str | Path, out: str | Path, splits: Sequence[str] =
             plan[split] = frames[:limit]
         if not plan[split]:
             raise DepthsegError(f"{root / 'leftImg8bit' / split}: no *_leftImg8bit.png frames")
-    staged = StagedDir(out, overwrite, marker="manifest.json", tool="import-cityscapes")
-    try:
-        stage = staged.path
-        for sub in ("image_2", "semantic", "calib", "splits", f"depth/{DEPTH_SOURCE}"):
-            (stage / sub).mkdir(parents=True)
-        atomic_write_json(stage / "depth" / DEPTH_SOURCE / "source.json", {
+    options = FrameOptions(width, max_depth)
+    folders = ("image_2", "semantic", "calib", "splits", f"depth/{DEPTH_SOURCE}")
+    with Import(StagedDir(out, overwrite, marker=MANIFEST, tool=TOOL), folders) as imp:
+        atomic_write_json(imp.path / "depth" / DEPTH_SOURCE / "source.json", {
             "kind": "cityscapes", "directory": str(root / "disparity"), "map_kind": "disparity",
             "conversion": "depth = baseline * fx / ((p - 1) / 256), p > 0", "max_depth_m": max_depth,
             "width": width, "depthseg_version": depthseg.__version__})
-        manifest = []
+        records: list[FrameRecord] = []
         counts = {}
         for split, frames in plan.items():
-            ids = []
-            for f in tqdm(frames, desc=f"import-cityscapes {split}", disable=not progress, unit="frame"):
-                ids.append(_write_frame(stage, f, width, max_depth))
-                manifest.append({"id": ids[-1], "split": split, "city": f.city, "image": str(f.image)})
-            atomic_write_text(stage / "splits" / f"{split}.txt", "".join(f"{i}\n" for i in ids))
-            counts[split] = len(ids)
-        atomic_write_json(stage / "manifest.json", {
-            "tool": "import-cityscapes", "version": 1, "root": str(root), "width": width,
-            "max_depth_m": max_depth, "depth_source": DEPTH_SOURCE, "frames": manifest})
-        staged.publish()
-    except BaseException:
-        staged.discard()
-        raise
+            done = imp.map(import_frame, frames, options, ok=(IMPORTED,), strict=True, stop=lambda r: r.reason,
+                           desc=f"{TOOL} {split}", progress=progress)
+            atomic_write_text(imp.path / "splits" / f"{split}.txt", "".join(f"{r.id}\n" for r in done))
+            counts[split] = len(done)
+            records += done
+        imp.publish({"tool": TOOL, "version": 1, "root": str(root), "width": width, "max_depth_m": max_depth,
+                     "depth_source": DEPTH_SOURCE, "frames": [r.manifest_entry() for r in records]})
     return counts
+
+
+def import_frame(f: CityscapesFrame, options: FrameOptions, stage: Path) -> FrameRecord:
+    """Import one frame into ``stage``; a missing or bad file gives the record its outcome and reason."""
+    record = FrameRecord(f.stem, f.split, f.city, str(f.image))
+    try:
+        _write_frame(stage, f, options.width, options.max_depth)
+    except DepthsegError as e:
+        record.outcome, record.reason = BAD, str(e)
+    return record
 
 
 def _write_frame(stage: Path, f: CityscapesFrame, width: int, max_depth: float) -> str:

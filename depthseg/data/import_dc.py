@@ -17,9 +17,9 @@ Depth Completion's full val drives: image, sparse map and ground truth from the 
 KITTI's bytes are never duplicated by default: files are hard-linked, or symlinked (absolute) where a hard link is
 impossible (another file system); ``copy`` copies. Files are checked by their PNG headers (16-bit depth, 8-bit
 images, one size a frame) rather than decoded, which keeps a run over 86k frames to file-system work. Bad input is
-handled as ``match-raw`` handles it: a frame that fails gets an outcome and a one-line reason in the manifest and the
-summary, ``strict`` stops at the first, the output is staged and published whole, and ``overwrite`` replaces only an
-earlier dataset.
+handled by the importers' one skeleton (:mod:`depthseg.data.importer`): a frame that fails gets an outcome and a
+one-line reason in the manifest and the summary, ``strict`` stops at the first, the output is staged and published
+whole, and ``overwrite`` replaces only an earlier dataset.
 """
 
 from __future__ import annotations
@@ -32,24 +32,33 @@ import shutil
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from depthseg.data.calib import FrameCalib, FrameSource
+from depthseg.data.importer import (
+    MANIFEST,
+    FrameError,
+    Import,
+    Manifest,
+    count_outcomes,
+    created_now,
+    first_problem,
+    outcome_lines,
+    problem_lines,
+    replaced_line,
+)
 from depthseg.data.layout import DatasetLayout
 from depthseg.errors import DepthsegError, KittiFormatError
-from depthseg.io.atomic import atomic_write_json, atomic_write_text
+from depthseg.io.atomic import atomic_write_text
 from depthseg.io.calibration import CAM_TO_CAM, VELO_TO_CAM, CameraCalib, read_raw_calib
 from depthseg.io.depth_png import read_depth_png, write_depth_png
 from depthseg.io.images import read_png_unchanged
 from depthseg.io.png_header import check_depth_png, check_rgb_png
 from depthseg.io.staging import StagedDir
-from depthseg.parallel import process_map
 
 MANIFEST_VERSION = 1
 TOOL = "import-dc"
@@ -106,12 +115,6 @@ class FrameRecord:
     reason: str | None = None
     checks: dict[str, Any] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
-
-
-class FrameError(Exception):
-    def __init__(self, outcome: str, reason: str) -> None:
-        super().__init__(reason)
-        self.outcome, self.reason = outcome, reason
 
 
 def frame_id(drive: str, frame: str, camera: int = 2) -> str:
@@ -385,16 +388,12 @@ def _import_selection_frame(task: FrameTask, opts: ImportOptions, staging: Path,
     return checks, files
 
 
-def _stage(opts: ImportOptions) -> StagedDir:
-    staged = StagedDir(opts.out, opts.overwrite, marker="manifest.json", tool=TOOL)
+def _folders(opts: ImportOptions) -> list[str]:
     subs = ["image_2", "image_3", "velodyne_raw", "groundtruth", "calib", "splits"]
-    subs += ["velodyne_raw_right"] * opts.right_lidar + ["dense"] * (opts.dense_depth is not None)
-    for sub in subs:
-        (staged.path / sub).mkdir()
-    return staged
+    return subs + ["velodyne_raw_right"] * opts.right_lidar + ["dense"] * (opts.dense_depth is not None)
 
 
-def import_dc(opts: ImportOptions, argv: Iterable[str] | None = None) -> dict[str, Any]:
+def import_dc(opts: ImportOptions, argv: Iterable[str] | None = None) -> Manifest:
     """Import the whole of Depth Completion (see the module doc) and publish ``opts.out``.
 
     Returns:
@@ -409,21 +408,14 @@ def import_dc(opts: ImportOptions, argv: Iterable[str] | None = None) -> dict[st
     tasks, records = plan_frames(opts)
     if opts.strict and records:
         raise DepthsegError(f"{records[0].id}: {records[0].reason}")
-    staged = _stage(opts)
-    n = len(tasks)
-    results = process_map(import_frame, tasks, [opts] * n, [staged.path] * n, workers=opts.workers, chunksize=16)
-    try:
-        for record in tqdm(results, total=n, desc=TOOL, unit="frame", disable=None):
-            if opts.strict and record.outcome != IMPORTED:
-                raise DepthsegError(f"{record.id}: {record.reason}")
-            records.append(record)
+    with Import(StagedDir(opts.out, opts.overwrite, marker=MANIFEST, tool=TOOL), _folders(opts)) as imp:
+        records += imp.map(import_frame, tasks, opts, ok=(IMPORTED,), strict=opts.strict, workers=opts.workers,
+                           chunksize=16)
         records.sort(key=lambda r: (r.split, r.id))
         imported = [r for r in records if r.outcome == IMPORTED]
         if not imported:
-            first = next((r.reason for r in records if r.reason), None)
-            raise DepthsegError(f"{opts.velodyne}: no frame could be imported" + (f" (first problem: {first})"
-                                                                                 if first else ""))
-        layout = DatasetLayout(staged.path)
+            raise DepthsegError(f"{opts.velodyne}: no frame could be imported" + first_problem(records))
+        layout = DatasetLayout(imp.path)
         splits = {s: [r.id for r in imported if r.split == s] for s in ("train", "val")}
         for s, ids in splits.items():
             atomic_write_text(layout.split_file(s), "".join(f"{i}\n" for i in ids))
@@ -431,47 +423,32 @@ def import_dc(opts: ImportOptions, argv: Iterable[str] | None = None) -> dict[st
         val_drives = sorted({r.raw["drive"] for r in imported if r.split == "val"} | set(opts.holdout_drives))
         atomic_write_text(layout.val_drives_file, "".join(f"{d}\n" for d in val_drives))
         manifest = _manifest(records, opts, splits, val_drives, argv)
-        atomic_write_json(layout.manifest, manifest)
-        manifest["replaced"] = staged.publish()
-    except BaseException:
-        results.close()
-        staged.discard()
-        raise
+        manifest["replaced"] = imp.publish(manifest)
     return manifest
 
 
-def _manifest(records, opts, splits, val_drives, argv) -> dict[str, Any]:
-    counts = Counter(r.outcome for r in records)
+def _manifest(records, opts, splits, val_drives, argv) -> Manifest:
     files = Counter(mode for r in records for mode in r.files.values())
     return {
         "version": MANIFEST_VERSION,
         "tool": TOOL,
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "created": created_now(),
         "command": list(argv) if argv is not None else None,
         "options": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()},
-        "summary": {"frames": len(records), **{k: counts.get(k, 0) for k in OUTCOME_TITLES},
+        "summary": {"frames": len(records), **count_outcomes(records, OUTCOME_TITLES),
                     "train": len(splits["train"]), "val": len(splits["val"]), "files": dict(sorted(files.items()))},
         "splits": {"val_drives": val_drives, "val_from": "selection" if opts.selection else "depth completion val"},
         "frames": [asdict(r) for r in records],
     }
 
 
-def format_summary(manifest: dict[str, Any], max_problems: int = 20) -> str:
+def format_summary(manifest: Manifest, max_problems: int = 20) -> str:
     """Counts per outcome, the split, how files were placed, and each problem's one-line reason."""
     s, opts = manifest["summary"], manifest["options"]
-    lines = [f"import-dc: {s['frames']} frames -> {opts['out']}"]
-    for key, title in OUTCOME_TITLES.items():
-        lines.append(f"  {title:<20} {s[key]:>6}")
+    lines = [f"import-dc: {s['frames']} frames -> {opts['out']}", *outcome_lines(s, OUTCOME_TITLES, width=6)]
     lines.append(f"  split from {manifest['splits']['val_from']}: train {s['train']}, val {s['val']} "
                  f"({len(manifest['splits']['val_drives'])} val drives in splits/val_drives.txt)")
     lines.append("  files: " + ", ".join(f"{n} {mode}" for mode, n in s["files"].items()))
-    if manifest.get("replaced"):
-        lines.append(f"  --overwrite replaced the earlier output; gone with it: {', '.join(manifest['replaced'])}")
-    problems = [f for f in manifest["frames"] if f["outcome"] != IMPORTED]
-    if problems:
-        lines.append("problems:")
-        for f in problems[:max_problems]:
-            lines.append(f"  {f['id']} [{OUTCOME_TITLES[f['outcome']]}] {f['reason']}")
-        if len(problems) > max_problems:
-            lines.append(f"  ... and {len(problems) - max_problems} more in manifest.json")
+    lines += replaced_line(manifest)
+    lines += problem_lines(manifest["frames"], (IMPORTED,), OUTCOME_TITLES, max_problems)
     return "\n".join(lines)

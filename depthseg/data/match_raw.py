@@ -6,8 +6,8 @@ the left camera (and optionally the right); convert labels to train ids; write e
 :mod:`depthseg.data.layout` with a train/val (and, with ``--ratio TRAIN:VAL:TEST``, test) split and a manifest of
 every frame's provenance and checks.
 
-The output is staged in a hidden sibling folder and renamed into place at the end, so an interrupted run
-leaves nothing half-written.
+The import's skeleton (staging, the map over processes, ``strict``, publish or discard, the manifest, the summary's
+counts and problems) is :mod:`depthseg.data.importer`'s: an interrupted run leaves nothing half-written.
 """
 
 from __future__ import annotations
@@ -15,16 +15,26 @@ from __future__ import annotations
 import functools
 import shutil
 from collections import defaultdict
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from depthseg.data.calib import FrameCalib, FrameSource
+from depthseg.data.importer import (
+    MANIFEST,
+    FrameError,
+    Import,
+    Manifest,
+    count_outcomes,
+    created_now,
+    first_problem,
+    outcome_lines,
+    problem_lines,
+    replaced_line,
+)
 from depthseg.data.layout import DatasetLayout
 from depthseg.data.splits import (
     dc_val_drives,
@@ -46,9 +56,9 @@ from depthseg.io.labels import label_ids_to_train_ids, read_semantic
 from depthseg.io.mapping import MappingLine, RawFrameRef, read_train_mapping
 from depthseg.io.staging import StagedDir
 from depthseg.io.velodyne import read_velodyne_bin
-from depthseg.parallel import process_map
 
 MANIFEST_VERSION = 1
+TOOL = "match-raw"
 
 # Outcomes, in the order the summary lists them.
 MATCHED = "matched"
@@ -103,15 +113,6 @@ class FrameRecord:
     reason: str | None = None
     checks: dict[str, Any] = field(default_factory=dict)
     split: str | None = None
-
-
-class FrameError(Exception):
-    """A frame that cannot be matched; ``outcome`` says which kind of problem."""
-
-    def __init__(self, outcome: str, reason: str) -> None:
-        super().__init__(reason)
-        self.outcome = outcome
-        self.reason = reason
 
 
 def semantics_training_dir(semantics: Path) -> Path:
@@ -258,20 +259,10 @@ def _match_and_write(line: MappingLine, opts: MatchOptions, staging: Path) -> di
     return checks
 
 
-def _stage(opts: MatchOptions) -> StagedDir:
-    staged = StagedDir(opts.out, opts.overwrite, marker="manifest.json", tool="match-raw")
-    root = staged.path
+def _folders(opts: MatchOptions) -> list[str]:
     subs = ["image_2", "image_3", "velodyne_raw", "semantic", "calib", "splits"]
     subs += ["velodyne_raw_right"] * opts.right_lidar + ["groundtruth"] * (opts.depth_annotated is not None)
-    subs += ["dense"] * (opts.dense_depth is not None)
-    for sub in subs:
-        (root / sub).mkdir()
-    return staged
-
-
-def _run_frames(lines: list[MappingLine], opts: MatchOptions, staging: Path) -> Iterator[FrameRecord]:
-    n = len(lines)
-    return process_map(match_frame, lines, [opts] * n, [staging] * n, workers=opts.workers, chunksize=4)
+    return subs + ["dense"] * (opts.dense_depth is not None)
 
 
 def _drive_groups(records: list[FrameRecord]) -> dict[str, list[str]]:
@@ -426,7 +417,7 @@ def write_splits(layout: DatasetLayout, records: list[FrameRecord], train: list[
     return entry
 
 
-def match_raw(opts: MatchOptions, argv: Iterable[str] | None = None) -> dict[str, Any]:
+def match_raw(opts: MatchOptions, argv: Iterable[str] | None = None) -> Manifest:
     """Run the whole match and publish ``opts.out``.
 
     Returns:
@@ -444,43 +435,23 @@ def match_raw(opts: MatchOptions, argv: Iterable[str] | None = None) -> dict[str
     for flag, folder in (("--depth-annotated", opts.depth_annotated), ("--dense-depth", opts.dense_depth)):
         if folder is not None and not folder.is_dir():
             raise DepthsegError(f"{folder}: {flag} folder not found")
-    staged = _stage(opts)
-    staging = staged.path
-    results = _run_frames(lines, opts, staging)
-    try:
-        records = []
-        for record in tqdm(results, total=len(lines), desc="match-raw", unit="frame", disable=None):
-            if opts.strict and record.outcome not in (MATCHED, EMPTY):
-                raise DepthsegError(f"{record.id} (mapping line {record.mapping_line}): {record.reason}")
-            records.append(record)
+    staged = StagedDir(opts.out, opts.overwrite, marker=MANIFEST, tool=TOOL)
+    with Import(staged, _folders(opts)) as imp:
+        records = imp.map(match_frame, lines, opts, ok=(MATCHED, EMPTY), strict=opts.strict,
+                          stop=lambda r: f"{r.id} (mapping line {r.mapping_line}): {r.reason}",
+                          workers=opts.workers, chunksize=4)
         if not any(r.outcome == MATCHED for r in records):
-            raise DepthsegError(f"{opts.mapping}: no frame could be matched to {opts.raw}"
-                                + _first_reason(records))
+            raise DepthsegError(f"{opts.mapping}: no frame could be matched to {opts.raw}" + first_problem(records))
         train, val, test = _assign_splits(records, opts)
-        layout = DatasetLayout(staging)
-        split_entry = write_splits(layout, records, train, val, opts, test)
+        split_entry = write_splits(DatasetLayout(imp.path), records, train, val, opts, test)
         manifest = _manifest(records, opts, train, val, test, argv)
         manifest["splits"] = split_entry
-        atomic_write_json(layout.manifest, manifest)
-        manifest["replaced"] = staged.publish()
-    except BaseException:
-        results.close()
-        staged.discard()
-        raise
+        manifest["replaced"] = imp.publish(manifest)
     return manifest
 
 
-def _first_reason(records: list[FrameRecord]) -> str:
-    for r in records:
-        if r.reason:
-            return f" (first problem: {r.reason})"
-    return ""
-
-
-def _manifest(records, opts, train, val, test, argv) -> dict[str, Any]:
-    counts = {k: 0 for k in OUTCOME_TITLES}
-    for r in records:
-        counts[r.outcome] += 1
+def _manifest(records, opts, train, val, test, argv) -> Manifest:
+    counts = count_outcomes(records, OUTCOME_TITLES)
     options = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()}
     options["ratio"] = ":".join(str(p) for p in opts.ratio)
     summary = {"mapping_lines": len(records), **counts, "train": len(train), "val": len(val)}
@@ -488,7 +459,7 @@ def _manifest(records, opts, train, val, test, argv) -> dict[str, Any]:
         summary["test"] = len(test)
     return {
         "version": MANIFEST_VERSION,
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "created": created_now(),
         "command": list(argv) if argv is not None else None,
         "options": options,
         "summary": summary,
@@ -496,13 +467,11 @@ def _manifest(records, opts, train, val, test, argv) -> dict[str, Any]:
     }
 
 
-def format_summary(manifest: dict[str, Any], max_problems: int = 20) -> str:
+def format_summary(manifest: Manifest, max_problems: int = 20) -> str:
     """Human-readable summary: counts per outcome, the split, and each problem's one-line reason."""
     s = manifest["summary"]
     opts = manifest["options"]
-    lines = [f"match-raw: {s['mapping_lines']} mapping lines -> {opts['out']}"]
-    for key, title in OUTCOME_TITLES.items():
-        lines.append(f"  {title:<20} {s[key]:>5}")
+    lines = [f"match-raw: {s['mapping_lines']} mapping lines -> {opts['out']}", *outcome_lines(s, OUTCOME_TITLES)]
     ratio = f"{s['train'] / s['val']:.2f}:1" if s["val"] else "no val frames"
     how = f"--val-drives ({len(opts['val_drives'])} named)" if opts.get("val_drives") else \
         f"{opts['split_by']} (seed {opts['seed']}, asked {opts['ratio']})"
@@ -536,17 +505,10 @@ def format_summary(manifest: dict[str, Any], max_problems: int = 20) -> str:
         else:
             why = " (too few matched frames for the ratio)"
         lines.append("  warning: the val split is empty" + why)
-    if manifest.get("replaced"):
-        lines.append(f"  --overwrite replaced the earlier output; gone with it: {', '.join(manifest['replaced'])}")
+    lines += replaced_line(manifest)
     mads = [f["checks"]["mean_abs_diff"] for f in manifest["frames"] if "mean_abs_diff" in f["checks"]]
     if mads:
         lines.append(f"  semantics vs raw image_02 mean |difference| over matched frames: max {max(mads):.3f} "
                      f"(0..255 scale)")
-    problems = [f for f in manifest["frames"] if f["outcome"] not in (MATCHED, EMPTY)]
-    if problems:
-        lines.append("problems:")
-        for f in problems[:max_problems]:
-            lines.append(f"  {f['id']} [{OUTCOME_TITLES[f['outcome']]}] {f['reason']}")
-        if len(problems) > max_problems:
-            lines.append(f"  ... and {len(problems) - max_problems} more in manifest.json")
+    lines += problem_lines(manifest["frames"], (MATCHED, EMPTY), OUTCOME_TITLES, max_problems)
     return "\n".join(lines)
