@@ -11,7 +11,8 @@ training resumes); --overwrite starts again.
 
 Presets: default (AdapNet++ RGB, SSMA + SCADC depth and two controls: the compute-matched RGB model and SSMA on
 SCADC depth of another drive's frame; scored on the test drives with bootstrap intervals), --quick (a smoke test
-of the chain: its scores mean nothing), --full (SCADC, IP-Basic and SGBM depth, three seeds each).
+of the chain: its scores mean nothing), --full (SCADC, IP-Basic and SGBM depth, three seeds each, every control,
+learning curves; its measured time is in the README with its results, as the default's is).
 """
 
 from __future__ import annotations
@@ -21,9 +22,13 @@ import dataclasses
 import shutil
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_json
+
+if TYPE_CHECKING:
+    from depthseg.pipeline.summary import Summary
 
 HELP = "run the paper's experiment on a synthetic world: depth, SCADC, segmenters, comparison report"
 MARKER = "demo.json"  # marks a folder the demo wrote, the only kind --overwrite replaces
@@ -110,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _summarise(out: Path, name: str, preset, seed: int, seconds: dict[str, float]) -> dict:
+def _summarise(out: Path, name: str, preset, seed: int, seconds: dict[str, float]) -> Summary:
     """Build and write ``summary.json`` and ``report.md`` of a finished demo; returns the summary."""
     from depthseg.data.layout import DatasetLayout
     from depthseg.pipeline.demo import SCORED_SPLIT, TUNING_SPLIT, scored_models
@@ -170,7 +175,7 @@ def _scadc_targets(checkpoint: Path) -> str:
     return str(state["config"]["data"]["target"])
 
 
-def _print_table(summary: dict) -> None:
+def _print_table(summary: Summary) -> None:
     print(f"\nmodel                 depth          mIoU   upper   lower  ({summary['split']} drives, fixed class "
           f"lists, percent)")
     for model, m in summary["models"].items():

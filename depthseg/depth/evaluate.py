@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 import torch
@@ -179,15 +179,45 @@ def _frame_results(layout: DatasetLayout, sources: Sequence[str], gt: str, fid: 
     return out
 
 
+#: metric name -> value (NaN, None in metrics.json, where undefined), of one table and region
+Metrics = dict[str, float]
+
+
+class FrameSet(TypedDict):
+    """The frames a (table, region) mean is over: the same for every source."""
+
+    n_frames: int
+    left_out: list[str]
+
+
+class SourceEvaluation(TypedDict):
+    """One source's scores: ``mean`` table -> region -> metrics, ``per_frame`` frame -> table -> region -> metrics."""
+
+    mean: dict[str, dict[str, Metrics]]
+    per_frame: dict[str, dict[str, dict[str, Metrics]]]
+
+
+class DepthEvaluation(TypedDict):
+    """What :func:`evaluate_depth` returns and ``evaluate-depth`` writes as ``metrics.json``."""
+
+    gt: str
+    crop: str
+    frames: list[str]
+    without_gt: list[str]
+    tables: dict[str, str]
+    frame_sets: dict[str, dict[str, FrameSet]]
+    sources: dict[str, SourceEvaluation]
+
+
 def evaluate_depth(layout: DatasetLayout, sources: Sequence[str], frame_ids: Sequence[str], gt: str = "groundtruth",
-                   progress: bool = True, crop: str = "none") -> dict[str, Any]:
+                   progress: bool = True, crop: str = "none") -> DepthEvaluation:
     """Evaluate the maps ``OUT/depth/<source>/<id>.png`` of each source on the given frames.
 
     Frames without ground truth of that kind are skipped and listed under ``"without_gt"`` (KITTI Depth
     Completion annotates frames 5 to n-6 of a drive only, so some KITTI Semantics frames have none).
 
     Returns:
-        ``{"gt", "crop", "frames", "without_gt", "tables": {table: description},
+        :class:`DepthEvaluation`: ``{"gt", "crop", "frames", "without_gt", "tables": {table: description},
         "frame_sets": {table: {region: {"n_frames", "left_out"}}},
         "sources": {name: {"mean": {table: {region: metrics}}, "per_frame": {id: {table: {region: metrics}}}}}}``;
         the means of a (table, region) row are over the same frames for every source (``frame_sets``).
@@ -237,7 +267,7 @@ def _fmt(v: float | None, scale: float = 1.0) -> str:
     return f"{v:.0f}" if abs(v) >= 1000 else f"{v:.4g}"
 
 
-def format_table(result: dict[str, Any]) -> str:
+def format_table(result: DepthEvaluation) -> str:
     """Plain-text tables (one per table of :data:`TABLES`) of the per-image means; shares in %."""
     crop = " (KITTI 1216x352 bottom-centre crop)" if result.get("crop") == "kitti" else ""
     lines = [f"ground truth: {result['gt']}{crop}, {len(result['frames'])} frames; per-image means over the same "

@@ -1,7 +1,7 @@
 """The registry of depth sources: spec name -> class, filled by explicit imports.
 
-To add a source (e.g. ``scadc``), import its class here and add one entry; its ``requires`` names the folders of
-the maps it fuses.
+To add a source, import its class here and add it to the list below; its ``requires`` names the folders of other
+sources' maps it reads (``scadc``: the stereo and lidar maps it fuses).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Command-line plumbing shared by the training subcommands (``train-toy`` now; SCADC and SSMA next).
+"""Command-line plumbing shared by the training subcommands (``train-toy``, ``train-depth``, ``train-seg``).
 
 Every training command takes ``--config FILE``, dotted ``KEY=VALUE`` overrides, ``--resume PATH|auto`` and
 ``--stop-after N``, and runs unchanged under torchrun. This module does not import PyTorch (the trainer is

@@ -17,7 +17,7 @@ import platform
 import sys
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypedDict
 
 import torch
 
@@ -26,6 +26,48 @@ from depthseg.io.atomic import atomic_write_json, atomic_write_text
 SCALARS_NAME = "scalars.csv"
 RUN_JSON = "run.json"
 CONFIG_NAME = "config.yaml"
+
+
+class BestRecord(TypedDict):
+    """``run.json``'s ``best``: the monitored value of ``checkpoints/best.pt`` and the step it was reached at."""
+
+    monitor: str
+    value: float
+    step: int
+    checkpoint: str | None
+
+
+class RunRecord(TypedDict, total=False):
+    """``run.json``: what a training run is doing or did, rewritten by rank 0 at the start, at each checkpoint, at a
+    new best and at the end.
+
+    The trainer's keys: ``status`` (``running``, then ``completed``, ``interrupted``, ``paused`` or ``failed``),
+    ``step``, ``total_steps``, ``steps_per_epoch``, ``world_size``, ``device``, ``resumed_from`` (checkpoint path or
+    None), ``init_sources`` (weights copied in at the start: path, sha256, tensors), ``checkpoint`` (the newest),
+    ``best`` (:class:`BestRecord` or None), at the end ``metrics`` (the last validation's values), on a failure
+    ``error``. :func:`write_run_json` adds the environment: ``written_at``, ``argv``, ``host``, ``pid``,
+    ``python``, ``torch``, ``cuda``.
+    """
+
+    status: Literal["running", "completed", "interrupted", "paused", "failed"]
+    step: int
+    total_steps: int
+    steps_per_epoch: int
+    world_size: int
+    device: str
+    resumed_from: str | None
+    init_sources: list[dict[str, Any]]
+    checkpoint: str | None
+    best: BestRecord | None
+    metrics: dict[str, float]
+    error: str
+    written_at: str
+    argv: list[str]
+    host: str
+    pid: int
+    python: str
+    torch: str
+    cuda: str | None
 
 
 class ScalarLog:
@@ -79,8 +121,8 @@ def read_scalars(path: str | Path) -> list[tuple[int, str, float]]:
     return [(int(s), n, float(v)) for s, n, v in rows]
 
 
-def write_run_json(run_dir: str | Path, info: dict[str, Any]) -> Path:
-    """Write ``run.json``: ``info`` plus the environment (versions, host, command line, time)."""
+def write_run_json(run_dir: str | Path, info: RunRecord) -> Path:
+    """Write ``run.json`` (:class:`RunRecord`): ``info`` plus the environment (versions, host, command line, time)."""
     env = {
         "written_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "argv": sys.argv,
@@ -93,6 +135,6 @@ def write_run_json(run_dir: str | Path, info: dict[str, Any]) -> Path:
     return atomic_write_json(Path(run_dir) / RUN_JSON, {**info, **env})
 
 
-def read_run_json(run_dir: str | Path) -> dict[str, Any]:
-    """The run's ``run.json`` as a dict."""
+def read_run_json(run_dir: str | Path) -> RunRecord:
+    """The run's ``run.json`` (:class:`RunRecord`)."""
     return json.loads((Path(run_dir) / RUN_JSON).read_text(encoding="utf-8"))

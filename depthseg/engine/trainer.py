@@ -54,7 +54,7 @@ from depthseg.engine.distributed import (
     unwrap,
     wrap_model,
 )
-from depthseg.engine.logs import CONFIG_NAME, ScalarLog, write_run_json
+from depthseg.engine.logs import CONFIG_NAME, BestRecord, RunRecord, ScalarLog, write_run_json
 from depthseg.engine.optim import build_optimizer
 from depthseg.engine.resume import (
     agree_on_resume,
@@ -194,7 +194,7 @@ class _Training:
         self.saved_at = self.validated_at = -1
         self.bar: tqdm | None = None
         self.scalars: ScalarLog | None = None
-        self.run_info: dict[str, Any] = {}
+        self.run_info: RunRecord = {}
         self.init_record: list[dict[str, Any]] = []
         self._sums: dict[str, torch.Tensor] = {}
         self._count, self._t_log = 0, time.perf_counter()
@@ -521,7 +521,7 @@ class _Training:
             self.run_info["best"] = self._best_info()
             write_run_json(self.run_dir, self.run_info)
 
-    def _best_info(self) -> dict[str, Any] | None:
+    def _best_info(self) -> BestRecord | None:
         if self.best.value is None:
             return None
         return {"monitor": self.cfg.monitor, "value": self.best.value, "step": self.best.step,

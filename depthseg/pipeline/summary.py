@@ -27,10 +27,66 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from depthseg.errors import DepthsegError
 from depthseg.io.atomic import atomic_write_json, atomic_write_text
+
+if TYPE_CHECKING:
+    from depthseg.depth.evaluate import DepthEvaluation
+
+
+class ModelSummary(TypedDict, total=False):
+    """``summary.json``'s ``models.<name>`` (fractions 0..1; None where undefined)."""
+
+    miou: float | None
+    miou_upper: float | None
+    miou_lower: float | None
+    miou_benchmark: float | None
+    miou_upper_benchmark: float | None
+    miou_lower_benchmark: float | None
+    pixel_accuracy: float | None
+    std: dict[str, float | None]
+    n_runs: int
+    excluded: list[str] | None
+    stray: list[str] | None
+    iou: dict[str, float | None]
+    eval_dir: str | list[str]
+    depth: str | None
+    trainings: dict[str, int]
+    steps: int | None
+
+
+class Summary(TypedDict, total=False):
+    """``summary.json`` (see the module doc; its keys are the demo's contract with its readers: the README's
+    tables, ``tools/readme_results.py``, the tests)."""
+
+    kind: str
+    preset: str
+    seed: int
+    seeds: list[int]
+    split: str
+    tuning_split: str
+    classes: list[int]
+    classes_upper: list[int]
+    classes_lower: list[int]
+    class_names: dict[str, str]
+    world: dict[str, Any]
+    budget: dict[str, int]
+    models: dict[str, ModelSummary]
+    baseline: str
+    comparisons: list[dict[str, Any]]
+    verdicts: list[str]
+    headline: str | None
+    curves: dict[str, Any]
+    curve_verdicts: list[str]
+    depth: dict[str, dict[str, Any]]
+    depth_val: dict[str, dict[str, Any]]
+    depth_frames: dict[str, Any]
+    drives: dict[str, list[str]]
+    seconds: dict[str, float]
+    notes: list[str]
+
 
 SUMMARY_SCORES = {  # summary key -> report.json score key
     "miou": "miou_fixed",
@@ -66,8 +122,8 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def _depth_scores(out: Path, split: str) -> tuple[dict, list]:
-    metrics = _read_json(out / "rgbd" / "eval" / "depth" / f"{split}-dense" / "metrics.json")
+def _depth_scores(out: Path, split: str) -> tuple[dict, dict]:
+    metrics: DepthEvaluation = _read_json(out / "rgbd" / "eval" / "depth" / f"{split}-dense" / "metrics.json")
     scores = {s: {region: {k: v[k] for k in DEPTH_KEYS if k in v} for region, v in d["mean"]["scadc"].items()}
               for s, d in metrics["sources"].items()}
     return scores, metrics["frame_sets"]["scadc"]
@@ -76,7 +132,7 @@ def _depth_scores(out: Path, split: str) -> tuple[dict, list]:
 def build_summary(out: Path, *, preset: str, seed: int, seeds: tuple[int, ...], world: dict, budget: dict,
                   trainings: dict[str, dict[str, int]], seconds: dict[str, float], scadc_targets: str,
                   split: str = "test", tuning_split: str = "val", notes: list[str] | None = None,
-                  curves: dict | None = None) -> dict:
+                  curves: dict | None = None) -> Summary:
     """``summary.json``'s content from the run's report, evaluations and depth evaluations under ``out``.
 
     Args:
@@ -238,7 +294,7 @@ def _signed(v: float | None) -> str:
     return "-" if v is None else f"{100 * v:+.2f}"
 
 
-def model_table(summary: dict) -> list[str]:
+def model_table(summary: Summary) -> list[str]:
     """The segmentation table (markdown lines), fixed-list mIoU first."""
     lines = ["| model | depth | steps | mIoU | upper mIoU | lower mIoU | mIoU (benchmark) | pixel acc. | stray |",
              "|---|---|---|---|---|---|---|---|---|"]
@@ -252,7 +308,7 @@ def model_table(summary: dict) -> list[str]:
     return lines
 
 
-def comparison_table(summary: dict) -> list[str]:
+def comparison_table(summary: Summary) -> list[str]:
     """Paired differences with their intervals (markdown lines)."""
     lines = ["| a | b | metric | a - b | 95 % interval |", "|---|---|---|---|---|"]
     for c in summary["comparisons"]:
@@ -261,7 +317,7 @@ def comparison_table(summary: dict) -> list[str]:
     return lines
 
 
-def thin_class_table(summary: dict) -> list[str]:
+def thin_class_table(summary: Summary) -> list[str]:
     """IoU of the thin classes for every model (markdown lines)."""
     models = summary["models"]
     lines = ["| class | " + " | ".join(models) + " |", "|---|" + "---|" * len(models)]
@@ -270,7 +326,7 @@ def thin_class_table(summary: dict) -> list[str]:
     return lines
 
 
-def curve_table(summary: dict) -> list[str]:
+def curve_table(summary: Summary) -> list[str]:
     """The learning curves' points (markdown lines)."""
     lines = ["| model | steps | mIoU | upper mIoU | lower mIoU |", "|---|---|---|---|---|"]
     for model, c in summary["curves"].items():
@@ -280,7 +336,7 @@ def curve_table(summary: dict) -> list[str]:
     return lines
 
 
-def depth_table(summary: dict) -> list[str]:
+def depth_table(summary: Summary) -> list[str]:
     """SCADC against its inputs (markdown lines)."""
     lines = ["| source | trained on | lower RMSE (m) | upper RMSE (m) | lower δ<1.25 | upper δ<1.25 | "
              "upper completeness δ<1.25 |", "|---|---|---|---|---|---|---|"]
@@ -295,7 +351,7 @@ def depth_table(summary: dict) -> list[str]:
     return lines
 
 
-def render_report(summary: dict) -> str:
+def render_report(summary: Summary) -> str:
     """``report.md``: the demo's figures and verdicts, read from ``summary`` (itself read from the run)."""
     w, split = summary["world"], summary["split"]
     names = summary["class_names"]
@@ -355,7 +411,7 @@ def render_report(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def write_summary(out: Path, summary: dict) -> None:
+def write_summary(out: Path, summary: Summary) -> None:
     atomic_write_json(out / "summary.json", summary)
     atomic_write_text(out / "report.md", render_report(summary))
 
@@ -364,7 +420,7 @@ README_START = "<!-- demo-results:{name}:start -->"
 README_END = "<!-- demo-results:{name}:end -->"
 
 
-def results_block(summary: dict, command: str) -> str:
+def results_block(summary: Summary, command: str) -> str:
     """The README's results section of one demo run: every table generated from its ``summary.json``."""
     split, seeds = summary["split"], ", ".join(map(str, summary["seeds"]))
     s = summary["seconds"]
