@@ -161,6 +161,7 @@ class Pipeline:
         stages: in order; ``after`` names only earlier stages.
         state_dir: where the stage records live.
         label: prefix of the printed stage lines (``demo``, ``run``).
+        resolve: a command line's config (:data:`Resolver`; the CLI's :func:`depthseg.cli.resolved_config`).
         salt: enters every key; default :func:`code_fingerprint` (after a code change every stage runs again).
     """
 
