@@ -32,8 +32,9 @@ PACKAGES = ("depthseg", "scadc", "ssma")
 #:   it fuses as files of the dataset layout, never through the depth package.
 #: - ``data`` (dataset import and layout), ``synth`` (a synthetic world in KITTI's layout) and ``engine`` (the
 #:   training loop, knows no task) are independent of each other.
-#: - ``geometry`` (projection, disparity, lower/upper scene regions), ``parallel`` (the tools' process pool),
-#:   ``io`` (KITTI readers and writers), ``errors``, the root package (``__version__``).
+#: - ``geometry`` (projection, disparity, lower/upper scene regions, image sizes), ``parallel`` (the tools' process
+#:   pool), ``io`` (KITTI readers and writers), ``configs`` (where the shipped configs are), ``errors``, the root
+#:   package (``__version__``).
 #: - ``scadc`` and ``ssma``: pure model packages, never importing ``depthseg`` (nor each other).
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("depthseg.__main__",),
@@ -46,7 +47,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("depthseg.completion",),
     ("depthseg.data", "depthseg.synth", "depthseg.engine"),
     ("depthseg.geometry", "depthseg.parallel"),
-    ("depthseg.io",),
+    ("depthseg.io", "depthseg.configs"),
     ("depthseg.errors", "depthseg"),
     ("scadc", "ssma"),
 )
