@@ -11,7 +11,8 @@ training resumes); --overwrite starts again.
 
 Presets: default (AdapNet++ RGB, SSMA + SCADC depth and two controls: the compute-matched RGB model and SSMA on
 SCADC depth of another drive's frame; scored on the test drives with bootstrap intervals), --quick (a smoke test
-of the chain: its scores mean nothing), --full (SCADC, IP-Basic and SGBM depth, three seeds each).
+of the chain: its scores mean nothing), --full (SCADC, IP-Basic and SGBM depth, three seeds each, every control,
+learning curves; its measured time is in the README with its results, as the default's is).
 """
 
 from __future__ import annotations
@@ -21,10 +22,14 @@ import dataclasses
 import shutil
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from depthseg.errors import DepthsegError
 from depthseg.geometry.image_size import SIZE_HELP
 from depthseg.io.atomic import atomic_write_json
+
+if TYPE_CHECKING:
+    from depthseg.pipeline.summary import Summary
 
 HELP = "run the paper's experiment on a synthetic world: depth, SCADC, segmenters, comparison report"
 MARKER = "demo.json"  # marks a folder the demo wrote, the only kind --overwrite replaces
@@ -75,6 +80,8 @@ def _prepare(out: Path, overwrite: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from depthseg.cli import resolved_config
+    from depthseg.cli.runners import stage_runner
     from depthseg.pipeline.demo import demo_stages
     from depthseg.pipeline.stages import Pipeline
 
@@ -89,8 +96,8 @@ def run(args: argparse.Namespace) -> int:
         _prepare(out, args.overwrite)
     stages = demo_stages(out, preset, args.seed, args.workers)
     if args.report_only:
-        pipeline = Pipeline(stages, out / "stages", "demo")
-        missing = [s.name for s in stages if (pipeline.record(s) or {}).get("status") != "done"]
+        pipeline = Pipeline(stages, out / "stages", "demo", resolved_config)
+        missing = [s.name for s in stages if getattr(pipeline.record(s), "status", None) != "done"]
         if not (out / MARKER).is_file() or missing:
             raise DepthsegError(f"{out}: --report-only needs a finished demo of these settings; not done: "
                                 f"{', '.join(missing) or 'the whole demo (no demo.json)'}")
@@ -100,9 +107,9 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_json(out / MARKER, {"command": "depthseg demo", "preset": name,
                                      "preset_values": dataclasses.asdict(preset),
                                      "stages": [["depthseg", *s.command()] for s in stages]})
-    pipeline = Pipeline(stages, out / "stages", "demo")
+    pipeline = Pipeline(stages, out / "stages", "demo", resolved_config)
     t0 = time.perf_counter()
-    pipeline.run()
+    pipeline.run(stage_runner())
     seconds = pipeline.seconds()
     summary = _summarise(out, name, preset, args.seed, seconds)
     _print_table(summary)
@@ -111,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _summarise(out: Path, name: str, preset, seed: int, seconds: dict[str, float]) -> dict:
+def _summarise(out: Path, name: str, preset, seed: int, seconds: dict[str, float]) -> Summary:
     """Build and write ``summary.json`` and ``report.md`` of a finished demo; returns the summary."""
     from depthseg.data.layout import DatasetLayout
     from depthseg.pipeline.demo import SCORED_SPLIT, TUNING_SPLIT, scored_models
@@ -171,7 +178,7 @@ def _scadc_targets(checkpoint: Path) -> str:
     return str(state["config"]["data"]["target"])
 
 
-def _print_table(summary: dict) -> None:
+def _print_table(summary: Summary) -> None:
     print(f"\nmodel                 depth          mIoU   upper   lower  ({summary['split']} drives, fixed class "
           f"lists, percent)")
     for model, m in summary["models"].items():
