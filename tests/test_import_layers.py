@@ -23,15 +23,15 @@ PACKAGES = ("depthseg", "scadc", "ssma")
 #: The layers, highest first; the one place that says which way imports go. Why this order:
 #: - ``cli`` parses a command line and calls one package function; ``pipeline`` strings ``depthseg`` commands
 #:   into a resumable job and gets the runner of those commands from the CLI (it never imports ``cli``).
-#: - ``report`` turns evaluations into the comparison; ``export`` writes trained models as ONNX. Both read
-#:   trained models and their evaluations, nothing reads them.
+#: - ``report`` turns evaluations into the comparison; it reads evaluations, nothing reads it.
 #: - ``segmentation`` (segmenters, their data, tasks, evaluation; SCADC + SSMA too) reads network inputs made by
 #:   ``encodings`` (HHA, JET; holes filled with IP-Basic from ``depth``).
 #: - ``depth``: every depth source, SCADC's own among them (``depth/scadc_source.py`` runs a trained SCADC), and the
 #:   depth evaluation. So SCADC's training task, ``completion``, is below it: it reads the stereo and lidar maps
 #:   it fuses as files of the dataset layout, never through the depth package.
-#: - ``data`` (dataset import and layout), ``synth`` (a synthetic world in KITTI's layout) and ``engine`` (the
-#:   training loop, knows no task) are independent of each other.
+#: - ``data`` (dataset import and layout), ``synth`` (a synthetic world in KITTI's layout), ``engine`` (the
+#:   training loop, knows no task) and ``export`` (ONNX conversion and its onnxruntime check, knows no model: the
+#:   models' specs live with their tasks, the registry in ``cli/export.py``) are independent of each other.
 #: - ``geometry`` (projection, disparity, lower/upper scene regions, image sizes), ``parallel`` (the tools' process
 #:   pool), ``io`` (KITTI readers and writers), ``configs`` (where the shipped configs are), ``errors``, the root
 #:   package (``__version__``).
@@ -40,26 +40,21 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("depthseg.__main__",),
     ("depthseg.cli",),
     ("depthseg.pipeline",),
-    ("depthseg.report", "depthseg.export"),
+    ("depthseg.report",),
     ("depthseg.segmentation",),
     ("depthseg.encodings",),
     ("depthseg.depth",),
     ("depthseg.completion",),
-    ("depthseg.data", "depthseg.synth", "depthseg.engine"),
+    ("depthseg.data", "depthseg.synth", "depthseg.engine", "depthseg.export"),
     ("depthseg.geometry", "depthseg.parallel"),
     ("depthseg.io", "depthseg.configs"),
     ("depthseg.errors", "depthseg"),
     ("scadc", "ssma"),
 )
 
-#: Imports against the layers that other changes of issue 18 remove; each names the change that owns the files.
-#: The lead deletes an entry once that change is merged (the test then fails if the import is still there).
-ALLOWED: dict[tuple[str, str], str] = {
-    # completion/export.py builds SCADC's spec on depthseg.export's ExportSpec while depthseg/export.py imports
-    # completion/export.py's scadc_spec: a cycle. Owner: the export restructure (export.py knows no model; specs on
-    # top of it, the registry assembled above both).
-    ("depthseg.completion", "depthseg.export"): "export restructure",
-}
+#: Imports allowed against the layers: (importer unit, imported unit) -> why (none today). An entry that no
+#: longer matches a real import fails the check, so the list cannot go stale.
+ALLOWED: dict[tuple[str, str], str] = {}
 
 #: What the pure model packages may import besides the standard library and themselves.
 MODEL_DEPENDENCIES = {"torch", "torchvision", "numpy"}
