@@ -1,10 +1,11 @@
 """Frames a second of the chain a user runs on new data, stage by stage, in PyTorch and in ONNX Runtime, on the CPU.
 
-    python bench/bench_inference.py [--size 375x1242] [--frames 4] [--runs 3] [--threads 2] [--backbone resnet50]
+    python bench/bench_inference.py [--size 1242x375] [--frames 4] [--runs 3] [--threads 2] [--backbone resnet50]
                                     [--width 1] [--no-onnx] [--allow-loaded]
 
-The chain is the one of ``depthseg depth --source sgbm``, ``--source ipbasic``, ``--source scadc?checkpoint=...`` and
-``depthseg predict --depth``, frame by frame on a synthetic world at ``--size`` (HxW, KITTI's 375x1242 by default):
+The chain is the one of ``depthseg depth --source sgbm``, ``--source ipbasic``, ``--source scadc:checkpoint=...``
+and ``depthseg predict --depth``, frame by frame on a synthetic world at ``--size`` (WIDTHxHEIGHT, KITTI's 1242x375
+by default):
 
   read      the left and right images, the sparse lidar and the calibration (``load_frame``)
   sgbm      OpenCV SGBM and disparity -> depth (the ``sgbm`` source)
@@ -12,8 +13,8 @@ The chain is the one of ``depthseg depth --source sgbm``, ``--source ipbasic``, 
   scadc     SCADC (``configs/scadc_kitti.yaml``'s network, random weights, its fast form) over the two maps and the
             lidar, with the source's conversions (the ``scadc`` source)
   encoding  hole filling and HHA of SCADC's depth, normalised (what ``predict`` feeds the depth branch)
-  ssma      SSMA (``configs/ssma_kitti.yaml``, ResNet-50, random weights) as ``predict`` runs it: padding, the
-            forward, the argmax
+  ssma      SSMA (``configs/ssma_kitti.yaml``, ResNet-50, random weights, loaded by ``load_predictor`` as
+            ``predict`` loads it) as ``predict`` runs it: padding, the forward, the argmax
   write     the prediction as a PNG
 
 For each stage it prints the milliseconds inside the chain (median over the frames of the timed passes) beside the
@@ -21,7 +22,8 @@ stage's own bench: the same core call alone in a hot loop on the same inputs (``
 the SCADC network on tensors, ``encode``, the SSMA network on padded tensors), as ``bench_depth_sources``,
 ``bench_ipbasic``, ``bench_scadc``, ``bench_encodings`` and ``bench_ssma`` time them. The chain's wall time against
 the sum of those own benches is what the chain loses to I/O, conversions and Python. The ONNX Runtime column runs
-the same chain with SCADC and SSMA exported by ``depthseg.export.export_onnx`` (CPU execution provider, ``--threads``
+the same chain with SCADC and SSMA exported by ``depthseg.export.export_onnx`` with ``depthseg export``'s specs
+(``depthseg.cli.export.EXPORTS``; CPU execution provider, ``--threads``
 intra-op threads); it also prints how far ONNX Runtime's outputs are from PyTorch's. ``optimize_for_inference``'s
 SSMA (which ``predict`` does not use) is timed beside, for reference. The first pass over the frames is a warm-up.
 """
@@ -30,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import copy
 import dataclasses
 import io
 import shutil
@@ -60,10 +61,12 @@ from depthseg.depth.registry import build_source  # noqa: E402
 from depthseg.depth.stereo import SGBMParams, compute_disparity  # noqa: E402
 from depthseg.encodings import encode, normalise_rgb, prepare  # noqa: E402
 from depthseg.engine.config import config_to_dict, load_config  # noqa: E402
+from depthseg.errors import DepthsegError  # noqa: E402
+from depthseg.geometry.image_size import SIZE_HELP, ImageSize, parse_size  # noqa: E402
 from depthseg.io.atomic import atomic_write_png  # noqa: E402
-from depthseg.segmentation.build import build_model  # noqa: E402
+from depthseg.segmentation.architectures import architecture  # noqa: E402
 from depthseg.segmentation.config import SegConfig  # noqa: E402
-from depthseg.segmentation.inference import STRIDE, load_segmenter  # noqa: E402
+from depthseg.segmentation.inference import STRIDE, load_predictor  # noqa: E402
 from scadc import build_scadc  # noqa: E402
 
 CONFIGS = REPO / "configs"
@@ -80,11 +83,10 @@ def median_ms(fn, runs: int) -> float:
     return 1000 * statistics.median(times)
 
 
-def make_world(root: Path, size: tuple[int, int], frames: int) -> DatasetLayout:
-    h, w = size
+def make_world(root: Path, size: ImageSize, frames: int) -> DatasetLayout:
     world = root / "world"
     for argv in (["synth", "--out", str(world), "--drives", "1", "--frames-per-drive", str(frames), "--size",
-                  f"{w}x{h}", "--semantics-every", "1", "--seed", "0"],
+                  str(size), "--semantics-every", "1", "--seed", "0"],
                  ["match-raw", "--semantics", f"{world}/data_semantics", "--raw", f"{world}/raw", "--mapping",
                   f"{world}/devkit/mapping/train_mapping.txt", "--out", str(root / "rgbd")]):
         with contextlib.redirect_stdout(io.StringIO()) as said:
@@ -101,33 +103,34 @@ def make_checkpoints(root: Path, args: argparse.Namespace) -> tuple[Path, Path]:
     net = build_scadc(scadc_cfg.model)
     scadc_ckpt = root / "scadc.pt"
     torch.save({"model": net.state_dict(), "config": config_to_dict(scadc_cfg), "step": 0, "version": 1}, scadc_ckpt)
-    overrides = ["model.weights=none", "fusion.rgb_checkpoint=", "fusion.depth_checkpoint=", "data.depth_source=scadc"]
+    overrides = ["model.weights_backbone=none", "fusion.rgb_checkpoint=", "fusion.depth_checkpoint=",
+                 "data.depth_source=scadc"]
     overrides += [f"model.backbone={args.backbone}"] if args.backbone else []
     overrides += [f"model.width={args.width}"] if args.width else []
     seg_cfg = load_config(SegConfig, CONFIGS / "ssma_kitti.yaml", overrides)
     ssma_ckpt = root / "ssma.pt"
-    torch.save({"model": build_model(seg_cfg).state_dict(), "config": config_to_dict(seg_cfg), "step": 0,
-                "version": 1}, ssma_ckpt)
+    model = architecture(seg_cfg).build(seg_cfg, backbone_weights=False)
+    torch.save({"model": model.state_dict(), "config": config_to_dict(seg_cfg), "step": 0, "version": 1}, ssma_ckpt)
     return scadc_ckpt, ssma_ckpt
 
 
 class OnnxModels:
-    """SCADC and SSMA exported with ``depthseg.export.export_onnx`` and run by ONNX Runtime."""
+    """SCADC and SSMA exported with ``depthseg.export.export_onnx`` (the specs ``depthseg export`` uses) and run by
+    ONNX Runtime."""
 
     def __init__(self, root: Path, scadc_ckpt: Path, ssma_ckpt: Path, threads: int) -> None:
         import onnxruntime as ort
 
+        from depthseg.cli.export import EXPORTS
         from depthseg.export import export_onnx
-        from depthseg.segmentation.build import build_from_config
 
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
         paths = {}
-        for name, ckpt, build in (("scadc", scadc_ckpt, None), ("ssma", ssma_ckpt, build_from_config)):
+        for name, ckpt in (("scadc", scadc_ckpt), ("ssma", ssma_ckpt)):
             t0 = time.perf_counter()
-            paths[name] = export_onnx(name, ckpt, root / f"{name}.onnx", build=build, size=(64, 128),
-                                      check=False).path
+            paths[name] = export_onnx(EXPORTS[name], ckpt, root / f"{name}.onnx", size=(64, 128), check=False).path
             print(f"exported {name} to ONNX in {time.perf_counter() - t0:.0f} s", flush=True)
         self.scadc = ort.InferenceSession(str(paths["scadc"]), opts, providers=["CPUExecutionProvider"])
         self.ssma = ort.InferenceSession(str(paths["ssma"]), opts, providers=["CPUExecutionProvider"])
@@ -147,7 +150,7 @@ class OnnxModels:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--size", default="375x1242", help="HxW of the frames (default KITTI's 375x1242)")
+    p.add_argument("--size", default="1242x375", help=f"the frames' size, {SIZE_HELP} (default)")
     p.add_argument("--frames", type=int, default=4, help="frames of the world's drive (default 4)")
     p.add_argument("--runs", type=int, default=3, help="timed passes over the frames, after one warm-up pass")
     p.add_argument("--threads", type=int, default=2, help="torch, OpenCV and ONNX Runtime threads (default 2)")
@@ -156,7 +159,10 @@ def main() -> int:
     p.add_argument("--no-onnx", action="store_true", help="skip the ONNX Runtime column")
     _machine.add_arguments(p)
     args = p.parse_args()
-    size = tuple(int(v) for v in args.size.lower().split("x"))
+    try:
+        size = parse_size(args.size, minimum=16)
+    except DepthsegError as e:
+        p.error(str(e))
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
     _machine.start(args, "bench_inference", note=f"{cv2.getNumThreads()} OpenCV threads")
@@ -167,17 +173,17 @@ def main() -> int:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def run(args: argparse.Namespace, size: tuple[int, int], tmp: Path) -> int:
+def run(args: argparse.Namespace, size: ImageSize, tmp: Path) -> int:
     t0 = time.perf_counter()
     layout = make_world(tmp, size, args.frames)
     ids = dataset_frames(layout, "all")
     scadc_ckpt, ssma_ckpt = make_checkpoints(tmp, args)
     sgbm, ipbasic = build_source("sgbm"), build_source("ipbasic")
-    scadc = build_source(f"scadc?checkpoint={scadc_ckpt}")
-    segmenter = load_segmenter(ssma_ckpt)
+    scadc = build_source("scadc", [f"checkpoint={scadc_ckpt}"])  # --source-arg: any path, taken verbatim
+    segmenter = load_predictor(ssma_ckpt)
     enc = segmenter.encoding
     onnx = None if args.no_onnx else OnnxModels(tmp, scadc_ckpt, ssma_ckpt, args.threads)
-    print(f"set-up (world of {len(ids)} frames at {size[0]}x{size[1]}, checkpoints, export) "
+    print(f"set-up (world of {len(ids)} frames at {size}, checkpoints, export) "
           f"{time.perf_counter() - t0:.0f} s", flush=True)
 
     def chain(fid: str, out: Path, engine: str) -> tuple[dict[str, float], float, dict]:
@@ -242,7 +248,7 @@ def run(args: argparse.Namespace, size: tuple[int, int], tmp: Path) -> int:
     pad = (0, -W % STRIDE, 0, -H % STRIDE)
     rgb_p, d_p = nnf.pad(rgb_t, pad, mode="replicate"), nnf.pad(d_t, pad, mode="replicate")
     model = segmenter.model
-    fast = copy.deepcopy(model).optimize_for_inference()
+    fast = model.optimize_for_inference()  # a new module; model is left as it is
 
     def forward(m):
         with torch.inference_mode():
@@ -267,7 +273,7 @@ def run(args: argparse.Namespace, size: tuple[int, int], tmp: Path) -> int:
         own_onnx["scadc"] = median_ms(lambda: onnx.depth(k["stereo"], k["lidar"], frame.sparse_depth), n)
         own_onnx["ssma"] = median_ms(lambda: onnx.logits(x_rgb, k["x"]), n)
 
-    print(f"\nthe chain on new data, {size[0]}x{size[1]}, {args.threads} threads, median over {len(ids)} frames x "
+    print(f"\nthe chain on new data, {size}, {args.threads} threads, median over {len(ids)} frames x "
           f"{args.runs} passes (ms)")
     engines = list(results)
     head = "| stage | " + " | ".join(f"{e} chain | {e} own bench" for e in engines) + " |"

@@ -1,6 +1,6 @@
-"""SCADC forward time at 352x1216, batch 1, fp32 on CPU, against a torchvision ResNet-50 forward in the same run.
+"""SCADC forward time at 1216x352, batch 1, fp32 on CPU, against a torchvision ResNet-50 forward in the same run.
 
-    python bench/bench_scadc.py [--runs 5] [--threads 2] [--size 352x1216]
+    python bench/bench_scadc.py [--runs 5] [--threads 2] [--size 1216x352]
 
 Three forwards are timed, interleaved call by call so that load from other processes hits them alike: the
 official form (``build_scadc()`` in eval mode: the released architecture, unfused), the fast form
@@ -36,6 +36,7 @@ sys.path.insert(0, str(REPO))
 
 import _machine  # noqa: E402
 
+from depthseg.geometry.image_size import SIZE_HELP, parse_size  # noqa: E402
 from scadc import build_scadc  # noqa: E402
 
 MODELS = ("official", "fast", "resnet50")
@@ -83,7 +84,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--size", default="352x1216", help="HxW")
+    ap.add_argument("--size", default="1216x352", help=f"input size, {SIZE_HELP}")
     ap.add_argument("--memory-of", choices=MODELS, help=argparse.SUPPRESS)  # internal: the child process
     ap.add_argument("--keep-memory", action="store_true",
                     help="run with glibc keeping freed memory (MALLOC_MMAP_MAX_=0, MALLOC_TRIM_THRESHOLD_)")
@@ -92,7 +93,7 @@ def main() -> None:
     if args.keep_memory and os.environ.get("MALLOC_MMAP_MAX_") != "0":  # glibc reads them when the process starts
         env = dict(os.environ, MALLOC_MMAP_MAX_="0", MALLOC_TRIM_THRESHOLD_=str(2**40))
         os.execve(sys.executable, [sys.executable, *sys.argv], env)
-    H, W = (int(v) for v in args.size.lower().split("x"))
+    H, W = parse_size(args.size).hw
     if args.memory_of:
         print(json.dumps({"peak_mib": peak_memory(args.memory_of, H, W, args.threads)}))
         return
@@ -117,7 +118,7 @@ def main() -> None:
                 r1 = resource.getrusage(resource.RUSAGE_SELF)
                 faults[name].append((r1.ru_minflt - r0.ru_minflt, r1.ru_stime - r0.ru_stime))
     med = {name: statistics.median(v) for name, v in times.items()}
-    print(f"SCADC vs ResNet-50 forward, {H}x{W}, batch 1, fp32, {args.threads} threads, median of {args.runs}, "
+    print(f"SCADC vs ResNet-50 forward, {W}x{H}, batch 1, fp32, {args.threads} threads, median of {args.runs}, "
           f"torch {torch.__version__}")
     print(f"fast form agrees with the official form: max relative difference {err:.1e}")
     for name in MODELS:

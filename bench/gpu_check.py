@@ -1,6 +1,6 @@
 """The GPU path in one command (``make gpu-check``): train, infer, launch and resume on the synthetic world, timed.
 
-    python bench/gpu_check.py [--size kitti|HxW] [--steps 8] [--runs 10] [--backbone B] [--width W] [--batch N]
+    python bench/gpu_check.py [--size kitti|WxH] [--steps 8] [--runs 10] [--backbone B] [--width W] [--batch N]
                               [--infer-batches 1,8] [--models scadc,adapnet,ssma] [--rows train,infer,launch]
                               [--no-compile | --compile] [--keep DIR] [--allow-loaded]
 
@@ -22,7 +22,7 @@ ImageNet weights not fetched, no experts), prints one table:
 * ``train.deterministic=true``: two ``train-seg`` runs of SSMA, their logged losses bit for bit and their
   weights (cuBLAS' ``CUBLAS_WORKSPACE_CONFIG`` is set by the engine).
 
-Without CUDA it says so in one line and runs the same rows on the CPU with small defaults (64x208 frames, ResNet-18
+Without CUDA it says so in one line and runs the same rows on the CPU with small defaults (208x64 frames, ResNet-18
 at width 0.25, batch 2; ``torch.compile`` only with ``--compile``: it compiles for minutes there; fp16 autocast runs,
 slowly, on the CPU's kernels) and exits 0 unless a row fails; its CPU timings check the code path, they are not
 figures. A row that breaks prints its one-line reason and the script exits 1 at the end. With CUDA the machine
@@ -59,7 +59,10 @@ from depthseg.cli import main as depthseg_main  # noqa: E402
 from depthseg.completion.task import ScadcTask, ScadcTrainConfig  # noqa: E402
 from depthseg.engine.config import load_config  # noqa: E402
 from depthseg.engine.optim import build_optimizer  # noqa: E402
-from depthseg.segmentation.build import forward  # noqa: E402
+from depthseg.errors import DepthsegError  # noqa: E402
+from depthseg.geometry.image_size import SIZE_HELP, ImageSize  # noqa: E402
+from depthseg.geometry.image_size import parse_size as parse_image_size  # noqa: E402
+from depthseg.segmentation.architectures import architecture  # noqa: E402
 from depthseg.segmentation.config import SegConfig  # noqa: E402
 from depthseg.segmentation.tasks import SegmentationTask  # noqa: E402
 
@@ -69,7 +72,7 @@ MODELS = ("scadc", "adapnet", "ssma")
 ROWS = ("train", "infer", "launch")
 GPU_DEFAULTS = {"size": "kitti", "runs": 10, "backbone": "", "width": 0.0, "batch": 0, "infer_batches": "1,8"}
 #: without CUDA the rows check the code path: a small world and a small backbone, so that it takes minutes
-CPU_DEFAULTS = {"size": "64x208", "runs": 2, "backbone": "resnet18", "width": 0.25, "batch": 2, "infer_batches": "1,2"}
+CPU_DEFAULTS = {"size": "208x64", "runs": 2, "backbone": "resnet18", "width": 0.25, "batch": 2, "infer_batches": "1,2"}
 CL = torch.channels_last
 PRECISIONS = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}
 
@@ -160,7 +163,7 @@ class Subject:
 
 
 def seg_overrides(data: Path, size: tuple[int, int], args: argparse.Namespace, kitti: bool) -> list[str]:
-    o = [f"data.root={data}", "model.weights=none", "fusion.rgb_checkpoint=", "fusion.depth_checkpoint=",
+    o = [f"data.root={data}", "model.weights_backbone=none", "fusion.rgb_checkpoint=", "fusion.depth_checkpoint=",
          "train.workers=0"]
     if args.backbone:
         o.append(f"model.backbone={args.backbone}")
@@ -195,7 +198,7 @@ def subjects(data: Path, size: tuple[int, int], args: argparse.Namespace) -> lis
             train, val = task.train_dataset(), task.val_dataset()
 
             def call(model, b, cfg=cfg):
-                return forward(model, cfg, b)["out"]
+                return architecture(cfg).forward(model, cfg, b)["out"]
         bs = cfg.train.batch_size
         batch = torch.utils.data.default_collate([train[i % len(train)] for i in range(bs)])
         samples = [val[i % len(val)] for i in range(max(args.infer_batches))]
@@ -279,7 +282,7 @@ def infer_rows(s: Subject, device: torch.device, batches: list[int], runs: int) 
         "fp32": (base, None, False), "fp16 autocast": (base, "fp16", False),
         "channels-last": (copy.deepcopy(base).to(memory_format=CL), None, True)}
     try:
-        fast = copy.deepcopy(base).optimize_for_inference()  # a new module (SCADC) or itself rewritten (ssma)
+        fast = base.optimize_for_inference()  # a new module; base is left as it is
         forms["optimize_for_inference"] = (fast, None, False)
     except Exception as e:  # noqa: BLE001
         forms["optimize_for_inference"] = (None, one_line(e), False)
@@ -367,7 +370,8 @@ def launch_rows(data: Path, size: tuple[int, int], args: argparse.Namespace, wor
     rows.append(row)
 
     t0 = time.perf_counter()
-    child = subprocess.run([*TORCHRUN, __file__, "--ddp-child", str(data), "--size", f"{size[0]}x{size[1]}",
+    child = subprocess.run([*TORCHRUN, __file__, "--ddp-child", str(data), "--size",
+                            str(ImageSize(width=size[1], height=size[0])),
                             *(["--backbone", args.backbone] if args.backbone else []),
                             *(["--width", str(args.width)] if args.width else []),
                             *(["--batch", str(args.batch)] if args.batch else [])],
@@ -483,22 +487,23 @@ def print_table(rows: list[Row], device_name: str) -> None:
 
 
 def parse_size(text: str) -> tuple[int, int]:
+    """``kitti`` or ``WIDTHxHEIGHT`` -> ``(height, width)``."""
     if text == "kitti":
         return KITTI_SIZE
     try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise SystemExit(f"gpu_check: --size {text!r}: expected kitti or HxW, e.g. 64x208") from None
-    if h < 32 or w < 64:
-        raise SystemExit(f"gpu_check: --size {text}: at least 32x64")
-    return h, w
+        size = parse_image_size(text)
+    except DepthsegError as e:
+        raise SystemExit(f"gpu_check: {e} (or kitti)") from None
+    if size.width < 64 or size.height < 32:
+        raise SystemExit(f"gpu_check: --size {text}: at least 64x32")
+    return size.hw
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--size", default=None,
-                   help=f"frames of the world, HxW, or kitti (375x1242, the configs' crops; the default with CUDA, "
-                        f"else {CPU_DEFAULTS['size']})")
+                   help=f"frames of the world, {SIZE_HELP}, or kitti (1242x375, the configs' crops; the default "
+                        f"with CUDA, else {CPU_DEFAULTS['size']})")
     p.add_argument("--steps", type=int, default=8, help="training steps a row (the first two untimed; default 8)")
     p.add_argument("--runs", type=int, default=None, help="timed inference calls a row after 3 warm-up calls "
                                                            f"(default 10; CPU {CPU_DEFAULTS['runs']})")
@@ -542,7 +547,7 @@ def main() -> int:
         device = torch.device("cpu")
         name = f"CPU ({_machine.cpu_model()}, torch {torch.__version__})"
         print(f"gpu-check: no CUDA device (torch {torch.__version__}, built for CUDA {torch.version.cuda}): the GPU "
-              f"rows cannot run; running the CPU rows at {size[0]}x{size[1]}, {args.backbone or 'resnet50'} width "
+              f"rows cannot run; running the CPU rows at {size[1]}x{size[0]}, {args.backbone or 'resnet50'} width "
               f"{args.width or 1}, batch {args.batch} (their timings check the code path, they are not figures)",
               flush=True)
         _machine.start(args, "gpu_check", timed=False, note="CPU rows: a check of the code path")

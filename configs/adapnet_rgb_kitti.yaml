@@ -41,7 +41,7 @@ model:
   input: rgb
   backbone: resnet50
   width: 1.0
-  weights: imagenet
+  weights_backbone: imagenet
   rates: released
   aspp_rates: [3, 6, 12]
   dropout: 0.7
@@ -82,8 +82,8 @@ fusion:
 joint:                       # stage 3 (model.arch: scadc_ssma) only
   scadc_checkpoint: ""
   ssma_checkpoint: ""
-  stereo_source: sgbm
-  lidar_source: ipbasic
+  stereo: sgbm
+  lidar: ipbasic
   depth_target: groundtruth
   depth_loss_weight: 0.1
   scadc:                     # the released SCADC architecture

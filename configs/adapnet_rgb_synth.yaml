@@ -41,7 +41,7 @@ model:
   input: rgb
   backbone: resnet18
   width: 0.25
-  weights: none
+  weights_backbone: none
   rates: released
   aspp_rates: [3, 6, 12]
   dropout: 0.3
@@ -82,8 +82,8 @@ fusion:
 joint:                       # stage 3 (model.arch: scadc_ssma) only
   scadc_checkpoint: ""
   ssma_checkpoint: ""
-  stereo_source: sgbm
-  lidar_source: ipbasic
+  stereo: sgbm
+  lidar: ipbasic
   depth_target: dense
   depth_loss_weight: 0.1
   scadc:                     # the released SCADC architecture

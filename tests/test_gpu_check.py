@@ -12,7 +12,7 @@ from tests.conftest import REPO
 from tests.engine_helpers import sub_env
 
 SCRIPT = REPO / "bench" / "gpu_check.py"
-TINY = ["--size", "32x64", "--backbone", "resnet18", "--width", "0.125", "--batch", "2", "--steps", "4",
+TINY = ["--size", "64x32", "--backbone", "resnet18", "--width", "0.125", "--batch", "2", "--steps", "4",
         "--runs", "1", "--infer-batches", "1"]
 
 
@@ -33,7 +33,7 @@ def test_gpu_check_cpu_rows():
     rc, lines = _run("--models", "adapnet", "--rows", "train,infer")
     assert rc == 0, "\n".join(lines[-30:])
     if not torch.cuda.is_available():
-        assert lines[0].startswith("gpu-check: no CUDA device") and "running the CPU rows at 32x64" in lines[0]
+        assert lines[0].startswith("gpu-check: no CUDA device") and "running the CPU rows at 64x32" in lines[0]
     table = _table(lines)
     for row in ("train fp32", "train bf16 autocast", "train fp16 autocast + GradScaler", "train fp32 channels-last"):
         ms, per_s, _, loss, check = table["adapnet", row, "2"]

@@ -40,7 +40,7 @@ def runs(tmp_path_factory) -> dict[str, Path]:
                 train=dataclasses.replace(TrainConfig(), steps=1, batch_size=2, lr=1e-3, optimizer="adam",
                                           device="cpu", output_dir=str(tmp / "runs" / name), progress=False,
                                           workers=0, tensorboard=False),
-                model=ModelConfig(arch="ssma", backbone="resnet18", width=0.125, weights="none"),
+                model=ModelConfig(arch="ssma", backbone="resnet18", width=0.125, weights_backbone="none"),
                 data=DataConfig(root=str(data), depth_source="sgbm"),
                 depth=dataclasses.replace(SegConfig().depth, name=encoding, fill=fill),
                 augment=AugmentConfig(crop=(32, 64), val_size=(0, 0), photometric=False, resize=resize))
@@ -64,10 +64,10 @@ def _reference(ckpt: Path, data: Path, fid: str, shape: tuple[int, int]) -> np.n
     resized, both padded to 32, the model, the crop, the logits resized to the label, the argmax."""
     from depthseg.encodings import depth_input, normalise_rgb
     from depthseg.io.images import read_rgb
-    from depthseg.segmentation.build import model_from_checkpoint
+    from depthseg.segmentation.checkpoint import load_segmenter
     from depthseg.segmentation.inference import _resize_depth
 
-    built = model_from_checkpoint(ckpt)
+    built = load_segmenter(ckpt)
     s = built.config.augment.resize
     rgb = read_rgb(data / "image_2" / f"{fid}.png")
     H, W = rgb.shape[:2]
@@ -143,11 +143,11 @@ def test_hha_is_recomputed_at_every_scale(runs):
             return torch.zeros(rgb.shape[0], 19, *rgb.shape[-2:])
 
     enc = DepthEncoding(name="hha")
-    seg = FramePredictor(Spy(), modalities=("rgb", "depth"), encoding=enc)
+    seg = FramePredictor(Spy(), inputs=("rgb", "depth"), encoding=enc)
     layout, fid = DatasetLayout(runs["data"]), "000003_10"
     frame = seg.dataset_frame(layout, fid, (TINY_H, TINY_W), depth_source="sgbm")
     for size in ((24, 48), (72, 144)):
-        depths[size] = frame.inputs_at(size)[1]
+        depths[size] = frame.inputs_at(size)["depth"]
     seg.segment([frame], Views((0.5, 1.5), flip=True))
     assert seen == [(2, 3, 32, 64), (2, 3, 96, 160)]  # each scale's view and its mirror, padded to 32
     filled = prepare(read_source_depth(layout, "sgbm", fid), enc)
@@ -167,14 +167,14 @@ def test_views_average_the_softmax_at_the_labels_size():
     (0,5,0) and (0,0,0); their mean is the probability."""
 
     def logits_of(inputs):
-        x = inputs[0]
+        x = inputs["rgb"]
         out = torch.zeros(x.shape[0], 3, *x.shape[-2:])
         out[:, 1, :, : x.shape[-1] // 2] = 5.0
         if x.shape[-2] == 24:
             out[:, 2] = 6.0
         return out
 
-    frame = Frame(lambda size: [torch.zeros(1, *size)], (48, 96), (48, 96))
+    frame = Frame(lambda size: {"rgb": torch.zeros(1, *size)}, (48, 96), (48, 96))
     preds, probs = segment([frame], logits_of, Views((0.5, 1.0), flip=True), probabilities=True)
     e5, e6 = math.exp(5.0), math.exp(6.0)
     views = [np.array(v) / sum(v) for v in ((1, e5, e6), (1, 1, e6), (1, e5, 1), (1, 1, 1))]

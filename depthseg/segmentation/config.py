@@ -8,8 +8,11 @@ control of two RGB experts). Every YAML file under ``configs/`` lists every key.
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+import types
+from collections.abc import Mapping
+from typing import Any, Literal
 
+from depthseg.completion.inputs import DEFAULT_LIDAR, DEFAULT_STEREO
 from depthseg.encodings import DepthEncoding
 from depthseg.engine.config import ConfigError, TrainConfig
 from depthseg.segmentation.transforms import AugmentConfig
@@ -29,8 +32,8 @@ class ModelConfig:
         input: what an ``adapnet_pp`` reads: ``rgb`` or ``depth`` (the encoded depth of ``data.depth_source``).
         backbone: ``resnet50`` (the paper's), ``resnet34`` or ``resnet18`` (light CPU presets).
         width: channel multiplier of every layer (1.0 = the paper's).
-        weights: ``imagenet`` (torchvision's ImageNet body weights, also for the depth expert as the authors did)
-            or ``none``.
+        weights_backbone: ``imagenet`` (torchvision's ImageNet body weights, also for the depth expert as the
+            authors did) or ``none`` (torchvision's name; the old key ``weights`` is refused naming this one).
         rates: multiscale dilation rates, ``released`` (all 2) or ``paper``.
         aspp_rates: eASPP rates, (3, 6, 12) or (6, 12, 18) (the 19-class Cityscapes models).
         dropout: dropout after block 4 (0.7).
@@ -43,12 +46,15 @@ class ModelConfig:
     input: Literal["rgb", "depth"] = "rgb"
     backbone: Literal["resnet50", "resnet34", "resnet18"] = "resnet50"
     width: float = 1.0
-    weights: Literal["imagenet", "none"] = "imagenet"
+    weights_backbone: Literal["imagenet", "none"] = "imagenet"
     rates: Literal["released", "paper"] = "released"
     aspp_rates: tuple[int, int, int] = (3, 6, 12)
     dropout: float = 0.7
     num_classes: int = 19
     init_checkpoint: str = ""
+
+    #: old key -> new key (refused naming the new one; see depthseg.engine.config); not a field
+    RENAMED_KEYS = types.MappingProxyType({"weights": "weights_backbone"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,7 +122,8 @@ class JointConfig:
     Attributes:
         scadc_checkpoint: SCADC weights (a ``train-depth`` checkpoint or a plain SCADC state dict) to start from.
         ssma_checkpoint: a stage-2 ``train-seg`` SSMA checkpoint (trained on the same differentiable encoding).
-        stereo_source, lidar_source: depth source folders of SCADC's stereo and lidar-completion inputs.
+        stereo, lidar: depth source folders of SCADC's stereo and lidar-completion inputs (the names and defaults
+            of :mod:`depthseg.completion.inputs`).
         depth_target: ground truth of the depth loss: ``groundtruth`` (KITTI) or ``dense`` (synthetic world);
             frames without it add no depth loss.
         depth_loss_weight: weight of SCADC's loss beside the segmentation loss.
@@ -125,11 +132,14 @@ class JointConfig:
 
     scadc_checkpoint: str = ""
     ssma_checkpoint: str = ""
-    stereo_source: str = "sgbm"
-    lidar_source: str = "ipbasic"
+    stereo: str = DEFAULT_STEREO
+    lidar: str = DEFAULT_LIDAR
     depth_target: Literal["groundtruth", "dense"] = "groundtruth"
     depth_loss_weight: float = 0.1
     scadc: SCADCConfig = dataclasses.field(default_factory=SCADCConfig)
+
+    #: old key -> new key (refused naming the new one; see depthseg.engine.config); not a field
+    RENAMED_KEYS = types.MappingProxyType({"stereo_source": "stereo", "lidar_source": "lidar"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,3 +188,18 @@ class SegConfig:
             raise ConfigError("model.width must be > 0 and model.dropout in [0, 1)")
         if self.fusion.expert_lr_scale <= 0:
             raise ConfigError("fusion.expert_lr_scale: must be > 0")
+
+
+def checkpoint_config(config: Any) -> Any:
+    """A checkpoint's ``config`` dict with the keys its sections renamed since it was written (each section's
+    ``RENAMED_KEYS``: ``model.weights`` -> ``weights_backbone``, ``joint.stereo_source`` -> ``stereo``) under their
+    names now: checkpoints are results and stay readable, while a config file with an old key is refused naming the
+    new one. Anything but a mapping is returned as it is, for the config loader to refuse."""
+    if not isinstance(config, Mapping):
+        return config
+    out = dict(config)
+    for field in dataclasses.fields(SegConfig):
+        renames = getattr(field.default_factory, "RENAMED_KEYS", None)
+        if renames and isinstance(out.get(field.name), Mapping):
+            out[field.name] = {renames.get(k, k): v for k, v in out[field.name].items()}
+    return out

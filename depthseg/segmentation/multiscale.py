@@ -4,13 +4,14 @@ SSMA's and AdapNet++'s papers report multi-scale + flip inference beside the sin
 and ``predict`` take ``--scales 0.5,0.75,1,1.25,1.5 --flip`` (:class:`Views`). This file knows nothing of
 checkpoints or datasets: it reaches the segmenter through two callables.
 
-* ``logits_of(inputs)``, the logits of a batch: the network's inputs ``[B, C_i, h, w]`` (one size for all) ->
-  ``[B, K, h, w]`` logits at that size (:meth:`depthseg.segmentation.inference.FramePredictor.logits`: padding to
-  the stride, the model, the crop back).
-* each :class:`Frame`'s ``inputs_at(size)``: its network inputs ``[C_i, h, w]`` at network size ``(h, w)``, built
-  by the predictor (:mod:`depthseg.segmentation.inference`): the image resized bilinearly; the depth encoding
-  recomputed from the metric depth resized with nearest resampling and K scaled alike (HHA's normals, heights and
-  angles are those of the map the network sees, as in training); SCADC's maps resized with nearest resampling.
+* ``logits_of(inputs)``, the logits of a batch: the network's inputs by name, ``[B, C_i, h, w]`` (one size for
+  all) -> ``[B, K, h, w]`` logits at that size (:meth:`depthseg.segmentation.inference.FramePredictor.logits`:
+  padding to the stride, the network's forward, the crop back).
+* each :class:`Frame`'s ``inputs_at(size)``: its network inputs by name, ``[C_i, h, w]`` at network size
+  ``(h, w)``, built by the predictor (:mod:`depthseg.segmentation.inference`): the image resized bilinearly; the
+  depth encoding recomputed from the metric depth resized with nearest resampling and K scaled alike (HHA's
+  normals, heights and angles are those of the map the network sees, as in training); SCADC's maps resized with
+  nearest resampling.
 
 For each scale ``s`` the network sees ``round(H * resize * s) x round(W * resize * s)`` (``resize``: the training
 scale, ``augment.resize``); with ``flip`` the mirrored inputs join the same batch (a mirrored HHA image is the HHA
@@ -24,7 +25,7 @@ size: the prediction of the single-scale path, bit for bit.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -32,8 +33,8 @@ from torch.nn import functional as nnf
 
 from depthseg.errors import DepthsegError
 
-#: ``inputs [B, C_i, h, w] -> logits [B, K, h, w]``
-LogitsFn = Callable[[Sequence[torch.Tensor]], torch.Tensor]
+#: ``{name: [B, C_i, h, w]} -> logits [B, K, h, w]``
+LogitsFn = Callable[[Mapping[str, torch.Tensor]], torch.Tensor]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,12 +78,12 @@ class Frame:
     """One frame to segment.
 
     Attributes:
-        inputs_at: ``(h, w) -> [C_i, h, w] float32`` tensors, the network's inputs in the model's order.
+        inputs_at: ``(h, w) -> {name: [C_i, h, w] float32}``, the network's inputs by name (e.g. ``rgb``, ``depth``).
         size: ``(H, W)`` of the image (the scales apply to it).
         target: ``(H, W)`` of the prediction (the label's size).
     """
 
-    inputs_at: Callable[[tuple[int, int]], list[torch.Tensor]]
+    inputs_at: Callable[[tuple[int, int]], dict[str, torch.Tensor]]
     size: tuple[int, int]
     target: tuple[int, int]
 
@@ -121,9 +122,9 @@ def segment(frames: Sequence[Frame], logits_of: LogitsFn, views: Views = Views()
         for size in dict.fromkeys(sizes):
             idx = [i for i, z in enumerate(sizes) if z == size]
             per_frame = [frames[i].inputs_at(size) for i in idx]
-            batch = [torch.stack([inputs[k] for inputs in per_frame]) for k in range(len(per_frame[0]))]
+            batch = {k: torch.stack([inputs[k] for inputs in per_frame]) for k in per_frame[0]}
             if views.flip:
-                batch = [torch.cat([t, t.flip(-1)]) for t in batch]
+                batch = {k: torch.cat([t, t.flip(-1)]) for k, t in batch.items()}
             logits = logits_of(batch)
             n = len(idx)
             for j, i in enumerate(idx):
