@@ -1,0 +1,94 @@
+"""Reading a released checkpoint file and checking its state_dict against a network, key by key.
+
+Both input networks' converters go through here, so a wrong file gives the same kind of one-line
+:class:`CheckpointError` naming the file and the first offending key.
+"""
+
+from __future__ import annotations
+
+import pickle
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+OPTIONAL_SUFFIX = ".num_batches_tracked"  # checkpoints saved before torch 0.4.1 have none; eval mode never reads it
+
+
+class CheckpointError(ValueError):
+    """A file that is not the checkpoint it should be; the message is one line naming the file."""
+
+
+def _first_line(error: BaseException) -> str:
+    """The informative line of a (possibly multi-line) error from ``torch.load``."""
+    lines = [ln.strip() for ln in str(error).splitlines() if ln.strip()]
+    for ln in lines:  # the weights-only unpickler names the refused global on a line of its own
+        if "GLOBAL" in ln or "Unsupported" in ln:
+            return ln
+    return lines[0] if lines else type(error).__name__
+
+
+def read_checkpoint(path: str | Path, safe_globals: Sequence[Callable | tuple[Callable, str]] = (),
+                    map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)``, any failure as one :class:`CheckpointError` line.
+
+    Args:
+        path: the file.
+        safe_globals: classes the file may hold besides tensors and plain containers (``torch.serialization``'s
+            allow-list form; ``(stand_in, "module.Class")`` lets a class whose module is not importable load as
+            the stand-in).
+        map_location: where tensors go.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint file not found")
+    try:
+        with torch.serialization.safe_globals(list(safe_globals)):
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:
+        raise CheckpointError(f"{path}: not a weights-only PyTorch checkpoint ({_first_line(e)})") from None
+    except (RuntimeError, EOFError, OSError, ValueError, KeyError, AttributeError, TypeError) as e:
+        raise CheckpointError(f"{path}: not a PyTorch checkpoint ({type(e).__name__}: {_first_line(e)})") from None
+
+
+def check_state_dict(path: str | Path, state: Mapping[str, Any], model: nn.Module, what: str) -> dict[str, Any]:
+    """``state`` checked against ``model.state_dict()``: same keys (``*.num_batches_tracked`` may be absent),
+    tensors of the same shapes; floating tensors cast to the model's dtype.
+
+    Raises:
+        CheckpointError: names ``path``, ``what`` and the first missing, unexpected or mis-shaped key.
+    """
+    expected = model.state_dict()
+    for key, value in state.items():
+        if key not in expected:
+            raise CheckpointError(f"{path}: unexpected key {key!r} (not in the {what})")
+        if not isinstance(value, torch.Tensor):
+            raise CheckpointError(f"{path}: key {key!r} holds a {type(value).__name__}, not a tensor")
+        if tuple(value.shape) != tuple(expected[key].shape):
+            raise CheckpointError(f"{path}: key {key!r} has shape {tuple(value.shape)}, the {what} needs "
+                                  f"{tuple(expected[key].shape)}")
+    for key in expected:
+        if key not in state and not key.endswith(OPTIONAL_SUFFIX):
+            raise CheckpointError(f"{path}: missing key {key!r} of the {what}")
+    return {k: v.to(expected[k].dtype) if v.is_floating_point() else v for k, v in state.items()}
+
+
+def load_checked(path: str | Path, state: Mapping[str, Any], model: nn.Module, what: str) -> nn.Module:
+    """``model`` with ``state`` loaded after :func:`check_state_dict`, in eval mode."""
+    model.load_state_dict(check_state_dict(path, state, model, what), strict=False)  # keys checked above
+    return model.eval()
+
+
+def tensor_dict(path: str | Path, obj: Any, key: str, writer: str) -> Mapping[str, torch.Tensor]:
+    """``obj[key]``, a mapping of names to tensors, or a :class:`CheckpointError` saying what the file holds."""
+    if not isinstance(obj, Mapping):
+        raise CheckpointError(f"{path}: holds a {type(obj).__name__}, not the dict {writer} writes")
+    if key not in obj:
+        found = ", ".join(map(repr, list(obj)[:6])) or "nothing"
+        raise CheckpointError(f"{path}: no {key!r} entry (the dict {writer} writes has one; found {found})")
+    state = obj[key]
+    if not isinstance(state, Mapping) or not all(isinstance(k, str) for k in state):
+        raise CheckpointError(f"{path}: {key!r} is a {type(state).__name__}, not a state_dict")
+    return state
