@@ -48,14 +48,26 @@ def read_checkpoint(path: str | Path, safe_globals: Sequence[Callable | tuple[Ca
         with torch.serialization.safe_globals(list(safe_globals)):
             return torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as e:
-        raise CheckpointError(f"{path}: not a weights-only PyTorch checkpoint ({_first_line(e)})") from None
+        line = _first_line(e).split(". Please")[0].removeprefix("WeightsUnpickler error: ")
+        if "GLOBAL" in line:  # a checkpoint, but with objects the weights-only loader does not build
+            raise CheckpointError(f"{path}: holds objects other than tensors and plain values, which the weights-only "
+                                  f"loader refuses ({line})") from None
+        raise CheckpointError(f"{path}: not a PyTorch checkpoint ({line})") from None
     except (RuntimeError, EOFError, OSError, ValueError, KeyError, AttributeError, TypeError) as e:
         raise CheckpointError(f"{path}: not a PyTorch checkpoint ({type(e).__name__}: {_first_line(e)})") from None
 
 
-def check_state_dict(path: str | Path, state: Mapping[str, Any], model: nn.Module, what: str) -> dict[str, Any]:
+def _same(key: str) -> str:
+    return key
+
+
+def check_state_dict(path: str | Path, state: Mapping[str, Any], model: nn.Module, what: str,
+                     file_key: Callable[[str], str] = _same) -> dict[str, Any]:
     """``state`` checked against ``model.state_dict()``: same keys (``*.num_batches_tracked`` may be absent),
     tensors of the same shapes; floating tensors cast to the model's dtype.
+
+    Args:
+        file_key: a model key as the file spells it (PSMNet's files prefix ``module.``), for the messages.
 
     Raises:
         CheckpointError: names ``path``, ``what`` and the first missing, unexpected or mis-shaped key.
@@ -63,21 +75,22 @@ def check_state_dict(path: str | Path, state: Mapping[str, Any], model: nn.Modul
     expected = model.state_dict()
     for key, value in state.items():
         if key not in expected:
-            raise CheckpointError(f"{path}: unexpected key {key!r} (not in the {what})")
+            raise CheckpointError(f"{path}: unexpected key {file_key(key)!r} (not in the {what})")
         if not isinstance(value, torch.Tensor):
-            raise CheckpointError(f"{path}: key {key!r} holds a {type(value).__name__}, not a tensor")
+            raise CheckpointError(f"{path}: key {file_key(key)!r} holds a {type(value).__name__}, not a tensor")
         if tuple(value.shape) != tuple(expected[key].shape):
-            raise CheckpointError(f"{path}: key {key!r} has shape {tuple(value.shape)}, the {what} needs "
+            raise CheckpointError(f"{path}: key {file_key(key)!r} has shape {tuple(value.shape)}, the {what} needs "
                                   f"{tuple(expected[key].shape)}")
     for key in expected:
         if key not in state and not key.endswith(OPTIONAL_SUFFIX):
-            raise CheckpointError(f"{path}: missing key {key!r} of the {what}")
+            raise CheckpointError(f"{path}: missing key {file_key(key)!r} of the {what}")
     return {k: v.to(expected[k].dtype) if v.is_floating_point() else v for k, v in state.items()}
 
 
-def load_checked(path: str | Path, state: Mapping[str, Any], model: nn.Module, what: str) -> nn.Module:
+def load_checked(path: str | Path, state: Mapping[str, Any], model: nn.Module, what: str,
+                 file_key: Callable[[str], str] = _same) -> nn.Module:
     """``model`` with ``state`` loaded after :func:`check_state_dict`, in eval mode."""
-    model.load_state_dict(check_state_dict(path, state, model, what), strict=False)  # keys checked above
+    model.load_state_dict(check_state_dict(path, state, model, what, file_key), strict=False)  # checked above
     return model.eval()
 
 

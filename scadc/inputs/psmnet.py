@@ -39,7 +39,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
+import torch.nn.functional as F  # noqa: N812 (the PyTorch convention)
 from torch import nn
 
 from scadc.inputs.checkpoints import CheckpointError, load_checked, read_checkpoint, tensor_dict
@@ -323,11 +323,14 @@ def load_official_checkpoint(path: str | Path, variant: str | None = None, maxdi
             mis-shaped key (one line naming the file and the key).
     """
     obj = read_checkpoint(path, map_location=map_location)
-    state = convert_official_state_dict(tensor_dict(path, obj, "state_dict", "PSMNet's finetune.py"))
+    released = tensor_dict(path, obj, "state_dict", "PSMNet's finetune.py")
+    state = convert_official_state_dict(released)
+    names = {k.removeprefix("module."): k for k in released}
     variant = variant or official_variant(state)
     if variant not in VARIANTS:
         raise CheckpointError(f"{path}: PSMNet variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
-    return load_checked(path, state, build_psmnet(variant, maxdisp, align_corners), f"PSMNet {variant} network")
+    return load_checked(path, state, build_psmnet(variant, maxdisp, align_corners), f"PSMNet {variant} network",
+                        file_key=lambda k: names.get(k, "module." + k))
 
 
 def optimize_for_inference(model: _StereoNet) -> _StereoNet:

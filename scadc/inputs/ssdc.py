@@ -33,7 +33,7 @@ import argparse
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
+import torch.nn.functional as F  # noqa: N812 (the PyTorch convention)
 from torch import nn
 from torchvision.models import resnet
 
