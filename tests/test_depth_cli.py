@@ -131,8 +131,9 @@ def test_errors_are_one_line(tmp_path, capsys):
     layout, _ = _dataset(tmp_path, val=())
     assert main(["depth", "--data", str(layout.root), "--source", "nope"]) == 2
     assert capsys.readouterr().err.strip() == (
-        "depthseg depth: error: unknown depth source 'nope'; valid: external, ipbasic, pick, scadc, sgbm, shuffle "
-        "(external as external:DIR, shuffle as shuffle:FOLDER, pick as pick:FOLDER,FOLDER)")
+        "depthseg depth: error: unknown depth source 'nope'; valid: external, ipbasic, pick, psmnet, scadc, sgbm, "
+        "shuffle, ssdc (external as external:DIR, shuffle as shuffle:FOLDER, pick as pick:FOLDER,FOLDER, psmnet as "
+        "psmnet?checkpoint=PATH, ssdc as ssdc?checkpoint=PATH)")
     assert main(["depth", "--data", str(layout.root), "--source", "sgbm?num_disparities=32", "--split", "val"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "val.txt: split 'val' is empty" in err

@@ -9,6 +9,10 @@ sources (spec NAME[:ARG][?KEY=VALUE&...]):
   scadc?checkpoint=PATH     SCADC fusion of two sources' maps (train-depth checkpoint, or official=PATH for the
                             released weights; stereo=NAME, lidar=NAME, name=FOLDER); also writes
                             depth/<name>-confidence/ (16-bit PNG, M_lidar = value / 65535)
+  psmnet?checkpoint=PATH    PSMNet stereo with its released weights (pretrained_model_KITTI2015.tar; maxdisp=192,
+                            align_corners=1, name=FOLDER, device=auto|cpu|cuda, batch=N, tf32=0|1)
+  ssdc?checkpoint=PATH      SSDC lidar completion with its released weights (model_best.pth.tar, rgbd or gd;
+                            name=FOLDER, device=auto|cpu|cuda, batch=N, tf32=0|1)
   shuffle:FOLDER            FOLDER's maps, each frame given another drive's of its split (a control; seed=N)
   pick:A,B,...              each frame's map from the first of the folders A, B, ... that holds one (cross-fitted
                             depth; name=FOLDER, default pick-A-B-...; picked.json records the folder of each frame)
@@ -34,16 +38,18 @@ from depthseg.depth.source import SourceSpec, check_folder_name
 from depthseg.errors import DepthsegError
 from depthseg.parallel import check_workers
 
-NAMED = ("external", "scadc", "pick")  # the sources that take name=FOLDER, so --name
-HELP = "compute depth maps of a source (sgbm, ipbasic, external:DIR, scadc, shuffle:FOLDER, pick:A,B) for a dataset"
+NAMED = ("external", "scadc", "pick", "psmnet", "ssdc")  # the sources that take name=FOLDER, so --name
+HELP = ("compute depth maps of a source (sgbm, ipbasic, external:DIR, scadc, psmnet, ssdc, shuffle:FOLDER, pick:A,B) "
+        "for a dataset")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder written by match-raw")
     p.add_argument("--source", required=True, help="source spec, e.g. sgbm, 'sgbm?mode=hh', external:DIR")
     p.add_argument("--name", default=None,
-                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-' (external, scadc and pick "
-                        "sources only; default external-<dirname>, scadc, pick-A-B-...)")
+                   help="output folder under DATA/depth/, letters, digits, '.', '_', '-' (external, scadc, pick, "
+                        "psmnet and ssdc sources only; default external-<dirname>, scadc, pick-A-B-..., psmnet, "
+                        "ssdc)")
     p.add_argument("--split", default="all",
                    help="frames to process: all (default), train, val, test, or a fold's fold_<k>/train or "
                         "fold_<k>/val (match-raw --folds)")

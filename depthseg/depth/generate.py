@@ -131,18 +131,22 @@ def prepare_folder(folder: Path, source: DepthSource, overwrite: bool, sharded: 
     atomic_write_json(path, record)
 
 
-def _one(root: Path, source: DepthSource, frame_id: str) -> str:
+def _batch(root: Path, source: DepthSource, frame_ids: list[str]) -> list[str]:
     layout = DatasetLayout(root)
-    frame = load_frame(layout, frame_id, inputs=source.requires, right=source.needs_right_image,
-                       lidar=source.needs_lidar)
-    write_depth_png(layout.depth(source.name, frame_id), source(frame))
-    source.write_extras(layout, frame_id)
-    return frame_id
+    frames = [load_frame(layout, fid, inputs=source.requires, right=source.needs_right_image,
+                         lidar=source.needs_lidar) for fid in frame_ids]
+    for fid, depth in zip(frame_ids, source.run_batch(frames), strict=True):
+        write_depth_png(layout.depth(source.name, fid), depth)
+        source.write_extras(layout, fid)  # of the frame just written (sources with side outputs batch 1 frame)
+    return frame_ids
 
 
-def _run(root: Path, source: DepthSource, ids: list[str], workers: int) -> Iterator[str]:
-    n = len(ids)
-    return process_map(_one, [root] * n, [source] * n, ids, workers=workers, chunksize=2)
+def _run(root: Path, source: DepthSource, ids: list[str], workers: int) -> Iterator[list[str]]:
+    """Batches of ``source.batch_size`` frames (the last one shorter) over the workers."""
+    size = max(1, source.batch_size)
+    batches = [ids[i:i + size] for i in range(0, len(ids), size)]
+    n = len(batches)
+    return process_map(_batch, [root] * n, [source] * n, batches, workers=workers, chunksize=2 if size == 1 else 1)
 
 
 def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequence[str], *, workers: int = 1,
@@ -181,10 +185,10 @@ def write_depth_maps(layout: DatasetLayout, source: DepthSource, frame_ids: Sequ
     todo = [f for f in frame_ids if overwrite or not layout.depth(source.name, f).is_file()]
     try:
         source.plan(layout, todo)
-        bar = tqdm(_run(layout.root, source, todo, workers), total=len(todo), desc=f"depth {source.name}",
-                   unit="frame", disable=None if progress else True)
-        for _ in bar:
-            pass
+        with tqdm(total=len(todo), desc=f"depth {source.name}", unit="frame",
+                  disable=None if progress else True) as bar:
+            for done in _run(layout.root, source, todo, workers):
+                bar.update(len(done))
     except BaseException:
         if fresh and not sharded and not _maps(folder):  # a run failing before its first map leaves no folder
             (folder / SOURCE_RECORD).unlink(missing_ok=True)

@@ -9,9 +9,11 @@ from __future__ import annotations
 from depthseg.depth.external import ExternalSource
 from depthseg.depth.ipbasic_source import IPBasicSource
 from depthseg.depth.picked import PickSource
+from depthseg.depth.psmnet_source import PSMNetSource
 from depthseg.depth.scadc_source import ScadcSource
 from depthseg.depth.shuffled import ShuffledSource
 from depthseg.depth.source import DepthSource, SourceSpec
+from depthseg.depth.ssdc_source import SSDCSource
 from depthseg.depth.stereo import SGBMSource
 from depthseg.errors import DepthsegError
 
@@ -26,7 +28,8 @@ def register(cls: type[DepthSource]) -> type[DepthSource]:
     return cls
 
 
-for _cls in (SGBMSource, IPBasicSource, ExternalSource, ScadcSource, ShuffledSource, PickSource):
+for _cls in (SGBMSource, IPBasicSource, ExternalSource, ScadcSource, ShuffledSource, PickSource, PSMNetSource,
+             SSDCSource):
     register(_cls)
 
 
@@ -39,5 +42,6 @@ def build_source(spec: str) -> DepthSource:
     parsed = SourceSpec.parse(spec)
     if parsed.name not in SOURCES:
         raise DepthsegError(f"unknown depth source {parsed.name!r}; valid: {', '.join(sorted(SOURCES))} "
-                            f"(external as external:DIR, shuffle as shuffle:FOLDER, pick as pick:FOLDER,FOLDER)")
+                            f"(external as external:DIR, shuffle as shuffle:FOLDER, pick as pick:FOLDER,FOLDER, "
+                            f"psmnet as psmnet?checkpoint=PATH, ssdc as ssdc?checkpoint=PATH)")
     return SOURCES[parsed.name].from_spec(parsed)

@@ -174,17 +174,35 @@ class DepthSource(ABC):
         """Write side outputs of the frame just computed (SCADC: its confidence map); nothing by default."""
         return None
 
+    @property
+    def batch_size(self) -> int:
+        """How many frames one :meth:`compute_batch` call takes (1: frame by frame; network sources batch)."""
+        return 1
+
+    def compute_batch(self, frames: Sequence[Frame]) -> list[np.ndarray]:
+        """Depth of several frames, each as :meth:`compute` returns it; by default one :meth:`compute` a frame.
+        A network source overrides it to run them as one batch."""
+        return [self.compute(f) for f in frames]
+
     def __call__(self, frame: Frame) -> np.ndarray:
-        if self.needs_right_image and frame.rgb_right is None:
-            raise DepthsegError(f"frame {frame.frame_id}: source {self.name!r} needs image_3 (right image)")
-        if self.needs_lidar and frame.sparse_depth is None:
-            raise DepthsegError(f"frame {frame.frame_id}: source {self.name!r} needs velodyne_raw")
-        depth = np.asarray(self.compute(frame), dtype=np.float32)
-        if depth.shape != frame.shape:
-            raise DepthsegError(f"frame {frame.frame_id}: source {self.name!r} returned shape {depth.shape}, "
-                                f"expected {frame.shape}")
-        depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(0))
-        return depth
+        return self.run_batch([frame])[0]
+
+    def run_batch(self, frames: Sequence[Frame]) -> list[np.ndarray]:
+        """:meth:`compute_batch` with the inputs checked first and each output checked (size) and cleaned
+        (non-finite and non-positive values become 0)."""
+        for frame in frames:
+            if self.needs_right_image and frame.rgb_right is None:
+                raise DepthsegError(f"frame {frame.frame_id}: source {self.name!r} needs image_3 (right image)")
+            if self.needs_lidar and frame.sparse_depth is None:
+                raise DepthsegError(f"frame {frame.frame_id}: source {self.name!r} needs velodyne_raw")
+        out = []
+        for frame, depth in zip(frames, self.compute_batch(frames), strict=True):
+            depth = np.asarray(depth, dtype=np.float32)
+            if depth.shape != frame.shape:
+                raise DepthsegError(f"frame {frame.frame_id}: source {self.name!r} returned shape {depth.shape}, "
+                                    f"expected {frame.shape}")
+            out.append(np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(0)))
+        return out
 
 
 def option_suffix(defaults: dict[str, Any], values: dict[str, Any]) -> str:

@@ -6,6 +6,7 @@ Both input networks' converters go through here, so a wrong file gives the same 
 
 from __future__ import annotations
 
+import argparse
 import pickle
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -21,6 +22,16 @@ class CheckpointError(ValueError):
     """A file that is not the checkpoint it should be; the message is one line naming the file."""
 
 
+class _Unused:
+    """Stands in for objects of a checkpoint that no loader here needs (SSDC's ``metrics.Result``)."""
+
+
+# What the official training scripts pickle besides tensors and plain values: SSDC's main.py saves its
+# argparse.Namespace and its best metrics.Result (loaded as a stand-in: the official module need not exist).
+# Allowed for every input network, so that one network's file handed to the other's loader says what it holds.
+RELEASE_GLOBALS = (argparse.Namespace, (_Unused, "metrics.Result"))
+
+
 def _first_line(error: BaseException) -> str:
     """The informative line of a (possibly multi-line) error from ``torch.load``."""
     lines = [ln.strip() for ln in str(error).splitlines() if ln.strip()]
@@ -30,7 +41,7 @@ def _first_line(error: BaseException) -> str:
     return lines[0] if lines else type(error).__name__
 
 
-def read_checkpoint(path: str | Path, safe_globals: Sequence[Callable | tuple[Callable, str]] = (),
+def read_checkpoint(path: str | Path, safe_globals: Sequence[Callable | tuple[Callable, str]] = RELEASE_GLOBALS,
                     map_location: str | torch.device = "cpu") -> Any:
     """``torch.load(path, weights_only=True)``, any failure as one :class:`CheckpointError` line.
 
@@ -38,7 +49,7 @@ def read_checkpoint(path: str | Path, safe_globals: Sequence[Callable | tuple[Ca
         path: the file.
         safe_globals: classes the file may hold besides tensors and plain containers (``torch.serialization``'s
             allow-list form; ``(stand_in, "module.Class")`` lets a class whose module is not importable load as
-            the stand-in).
+            the stand-in); by default :data:`RELEASE_GLOBALS`.
         map_location: where tensors go.
     """
     path = Path(path)

@@ -29,7 +29,6 @@ next multiple of 16 and cropped off the output, as PSMNet's ``submission.py`` pa
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import torch
@@ -132,14 +131,6 @@ class DepthCompletionNet(nn.Module):
 
 # ---- the released checkpoints ---------------------------------------------------------------------------------
 
-class _Unused:
-    """Stands in for objects of the checkpoint this loader does not need (``metrics.Result``)."""
-
-
-# what main.py pickles besides tensors: the run's argparse.Namespace and its best metrics.Result
-SAFE_GLOBALS = (argparse.Namespace, (_Unused, "metrics.Result"))
-
-
 def official_architecture(path: str | Path, state: dict[str, torch.Tensor]) -> tuple[str, int]:
     """``(mode, layers)`` of a released state_dict, from its first layer's shapes and its residual blocks.
 
@@ -175,7 +166,7 @@ def load_official_checkpoint(path: str | Path, map_location: str | torch.device 
         CheckpointError: a file that is not a PyTorch checkpoint, or not this layout, or a missing, unexpected or
             mis-shaped key (one line naming the file and the key).
     """
-    obj = read_checkpoint(path, safe_globals=SAFE_GLOBALS, map_location=map_location)
+    obj = read_checkpoint(path, map_location=map_location)
     state = dict(tensor_dict(path, obj, "model", "SSDC's main.py"))
     mode, layers = official_architecture(path, state)
     return load_checked(path, state, DepthCompletionNet(mode, layers), f"SSDC {mode} ResNet-{layers} network")
