@@ -81,7 +81,8 @@ def test_sgbm_fill_takes_the_farther_neighbour():
 
 def test_registry_and_specs(tmp_path):
     assert {"sgbm", "ipbasic", "external"} <= set(SOURCES)
-    with pytest.raises(DepthsegError, match=r"unknown depth source 'psm'; valid: external, ipbasic, pick, psmnet, scadc, sgbm"):
+    with pytest.raises(DepthsegError,
+                       match=r"unknown depth source 'psm'; valid: external, ipbasic, pick, psmnet, scadc, sgbm"):
         build_source("psm")
     s = build_source("sgbm?mode=hh&fill=background")
     assert isinstance(s, SGBMSource) and s.params.mode == "hh" and s.name == "sgbm-mode-hh-fill-background"
