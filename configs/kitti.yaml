@@ -9,7 +9,10 @@ paths:
   cityscapes: ""                              # Cityscapes root for RGB-D pretraining (empty = none)
   out: runs/kitti
 stages:
-  stereo: sgbm                                # or external:psmnet_disp?kind=disparity (PSMNet's KITTI weights saw all 200 frames)
+  # SCADC's two inputs. The paper's: stereo: psmnet?checkpoint=weights/pretrained_model_KITTI2015.tar and
+  # lidar: ssdc?checkpoint=weights/model_best.pth.tar (the released weights, see README: PSMNet's KITTI 2015 weights
+  # were trained on all 200 KITTI Semantics frames); the default needs no weights.
+  stereo: sgbm
   lidar: ipbasic
   scadc: scadc_kitti.yaml                     # configs/ files (or paths)
   adapnet_rgb: adapnet_rgb_kitti.yaml

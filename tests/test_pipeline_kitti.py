@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shlex
+
 from depthseg.cli import main
 
 
@@ -25,3 +27,27 @@ def test_run_plan_prints_every_stage_with_torchrun_for_trainings(tmp_path, capsy
 def test_run_refuses_an_unknown_config_key(tmp_path, capsys):
     assert main(["run", "--config", "configs/kitti.yaml", "--plan", "paths.nowhere=1"]) == 2
     assert "paths.nowhere" in capsys.readouterr().err
+
+
+def test_the_papers_inputs_psmnet_and_ssdc_can_feed_scadc(tmp_path, capsys):
+    """stages.stereo / stages.lidar select the released networks: their depth stages run one process each (the
+    network batches frames), SCADC trains on their folders; the default stays SGBM + IP-Basic."""
+    from .input_network_fixtures import psmnet_checkpoint, ssdc_checkpoint
+
+    psm = psmnet_checkpoint(tmp_path / "pretrained_model_KITTI2015.tar")
+    ssdc = ssdc_checkpoint(tmp_path / "model_best.pth.tar")
+    out = tmp_path / "kitti"
+    assert main(["run", "--config", "configs/kitti.yaml", "--plan", f"paths.out={out}",
+                 f"stages.stereo=psmnet?checkpoint={psm}", f"stages.lidar=ssdc?checkpoint={ssdc}"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    depth = [shlex.split(ln) for ln in lines if ln.startswith("depthseg depth ")]  # the plan quotes the specs
+    psm_runs = [a for a in depth if a[a.index("--source") + 1] == f"psmnet?checkpoint={psm}"]
+    ssdc_runs = [a for a in depth if a[a.index("--source") + 1] == f"ssdc?checkpoint={ssdc}"]
+    assert len(psm_runs) == len(ssdc_runs) == 2  # Depth Completion and Semantics
+    assert all(a[-2:] == ["--workers", "1"] for a in psm_runs + ssdc_runs)
+    train = next(ln for ln in lines if "train-depth" in ln)
+    assert "data.stereo=psmnet" in train and "data.lidar=ssdc" in train
+    assert main(["run", "--config", "configs/kitti.yaml", "--plan", f"paths.out={out}"]) == 0
+    default = capsys.readouterr().out
+    assert "--source sgbm --workers 8" in default and "--source ipbasic --workers 8" in default
+    assert "data.stereo=sgbm" in default and "--source psmnet" not in default and "data.lidar=ipbasic" in default

@@ -50,7 +50,9 @@ class KittiStages:
     """The ``stages:`` section: depth sources and training configs (paths relative to the shipped configs/).
 
     Attributes:
-        stereo, lidar: depth source specs SCADC fuses (``sgbm``, ``ipbasic``, ``external:DIR?kind=disparity``...).
+        stereo, lidar: depth source specs SCADC fuses: ``sgbm`` and ``ipbasic`` (the default, no weights needed), or
+            the paper's inputs with their released weights, ``psmnet?checkpoint=PATH`` and ``ssdc?checkpoint=PATH``
+            (run with one ``depth`` process each), or ``external:DIR?kind=disparity``...
         scadc, adapnet_rgb, adapnet_depth, ssma: configs of the trainings.
         adapnet_rgb_cityscapes, adapnet_depth_cityscapes: pretraining configs (with ``paths.cityscapes``).
         seeds: training seeds of the segmenters.
@@ -95,6 +97,17 @@ def _folder(spec: str) -> str:
     return build_source(spec).name
 
 
+def _depth_workers(spec: str, workers: str) -> str:
+    """``--workers`` of a depth stage: one process for a network source (``psmnet``, ``ssdc``: it batches frames
+    on the GPU; more processes would each load the network), ``launch.workers`` for the others."""
+    from depthseg.depth.network_source import NetworkSource
+    from depthseg.depth.registry import SOURCES
+    from depthseg.depth.source import SourceSpec
+
+    cls = SOURCES.get(SourceSpec.parse(spec).name)
+    return "1" if cls is not None and issubclass(cls, NetworkSource) else workers
+
+
 def kitti_stages(cfg: KittiRunConfig) -> list[Stage]:
     p, st, workers = cfg.paths, cfg.stages, str(cfg.launch.workers)
     out = Path(p.out)
@@ -112,7 +125,7 @@ def kitti_stages(cfg: KittiRunConfig) -> list[Stage]:
     for data, tag, after in ((dc, "dc", "import-dc"), (sem, "semantics", "match-raw")):
         for spec, folder in ((st.stereo, stereo), (st.lidar, lidar)):
             stages.append(Stage(f"depth-{folder}-{tag}", ("depth", "--data", str(data), "--source", spec,
-                                                          "--workers", workers),
+                                                          "--workers", _depth_workers(spec, workers)),
                                 outputs=(data / "depth" / folder,), after=(after,), continues=True))
     scadc_run = train / "scadc"
     stages += [
