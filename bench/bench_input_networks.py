@@ -1,0 +1,200 @@
+"""Forward time and peak memory of SCADC's input networks, PSMNet and SSDC, against ResNet-50 in the same run.
+
+    python bench/bench_input_networks.py [--runs 3] [--threads 2] [--sizes 352x1216,125x414] [--device auto]
+
+At each size (H x W; default the KITTI Depth Completion crop 352x1216 and the demo world's 414x125) five forwards
+are timed, batch 1, fp32, interleaved call by call so that load from other processes hits them alike: PSMNet
+(stacked hourglass, maxdisp 192: the released KITTI configuration) and SSDC (rgbd, ResNet-34), each as built
+(eval mode) and in the inference form (``optimize_for_inference``: BatchNorm folded), and
+``torchvision.models.resnet50`` (3 channels, the same H x W). Weights are random (the time does not depend on
+them). It prints each median of ``--runs`` (after one warm-up forward) and its ratio to ResNet-50.
+
+Peak memory of one forward: on CUDA ``torch.cuda.max_memory_allocated`` minus the allocation before it; on the CPU
+each model runs in a fresh process and the figure is the peak resident set of its second forward minus the resident
+set just before it (Linux's ``VmHWM``, reset through ``/proc/self/clear_refs`` just before, so that building the
+model and the first call's loading of library code do not count; ``getrusage``'s ``ru_maxrss`` would also hold the
+parent process's peak). PSMNet pads a side below 256 rows or columns to 256 (its SPP needs it), so at the demo size
+it computes a 256x416 frame.
+
+The header gives the CPU model, torch's CPU capability and the load average; when the 1-minute load is above the
+core count the timings are flagged as not fit to report (other work is sharing the cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from scadc.inputs import psmnet, ssdc  # noqa: E402
+
+MODELS = ("psmnet", "psmnet-fast", "ssdc", "ssdc-fast", "resnet50")
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _build(name: str, H: int, W: int, device: str):
+    """(module, its input tuple) for one model, on ``device``."""
+    g = torch.Generator().manual_seed(0)
+    torch.manual_seed(0)
+    if name == "resnet50":
+        import torchvision
+
+        net = torchvision.models.resnet50(weights=None).eval()
+        x: tuple[torch.Tensor, ...] = (torch.rand(1, 3, H, W, generator=g),)
+    elif name.startswith("psmnet"):
+        net = psmnet.build_psmnet("stackhourglass", 192).eval()
+        if name.endswith("fast"):
+            net = psmnet.optimize_for_inference(net)
+        left = psmnet.normalize(255 * torch.rand(1, 3, H, W, generator=g))
+        x = (left, left.roll(8, -1))
+    else:
+        net = ssdc.DepthCompletionNet("rgbd", 34).eval()
+        if name.endswith("fast"):
+            net = ssdc.optimize_for_inference(net)
+        sparse = torch.where(torch.rand(1, 1, H, W, generator=g) < 0.05, 80 * torch.rand(1, 1, H, W, generator=g),
+                             torch.zeros(()))
+        x = (255 * torch.rand(1, 3, H, W, generator=g), sparse)
+    return net.to(device), tuple(t.to(device) for t in x)
+
+
+def _sync(device: str) -> None:
+    if device == "cuda":
+        torch.cuda.synchronize()
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def _reset_peak_rss() -> bool:
+    """Start the process's peak resident set afresh (Linux: ``5`` to ``/proc/self/clear_refs``), so that the peak
+    after the forward is the forward's and not that of building the model."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_rss_mib() -> float:
+    """The peak resident set since :func:`_reset_peak_rss`: ``VmHWM`` of ``/proc/self/status``. (``getrusage``'s
+    ``ru_maxrss`` is no use here: Linux keeps in it the parent's peak at ``fork``, across ``exec``, and the reset
+    does not clear that.)"""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def peak_memory(name: str, H: int, W: int, device: str) -> float:
+    """MiB of one forward above what was allocated (CUDA) or resident (CPU, a fresh process) before it."""
+    net, x = _build(name, H, W, device)
+    with torch.inference_mode():
+        if device == "cuda":
+            torch.cuda.synchronize()
+            torch.cuda.reset_peak_memory_stats()
+            before = torch.cuda.memory_allocated()
+            net(*x)
+            torch.cuda.synchronize()
+            return (torch.cuda.max_memory_allocated() - before) / 2**20
+        net(*x)  # warm-up: the first forward also maps library code and kernels into the resident set
+        before = _rss_mib()
+        if not _reset_peak_rss():
+            return float("nan")  # the lifetime peak would include building the model
+        net(*x)
+    return _peak_rss_mib() - before
+
+
+def _memory_in_subprocess(name: str, H: int, W: int, threads: int) -> float:
+    res = subprocess.run([sys.executable, __file__, "--memory-of", name, "--sizes", f"{H}x{W}", "--threads",
+                          str(threads), "--device", "cpu"], capture_output=True, text=True, check=True)
+    return json.loads(res.stdout)["peak_mib"]
+
+
+def parse_sizes(text: str) -> list[tuple[int, int]]:
+    sizes = []
+    for item in text.split(","):
+        h, _, w = item.lower().partition("x")
+        sizes.append((int(h), int(w)))
+    return sizes
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=3, help="timed forwards per model and size (median)")
+    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    ap.add_argument("--sizes", default="352x1216,125x414", help="HxW[,HxW...]")
+    ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    ap.add_argument("--memory-of", choices=MODELS, help=argparse.SUPPRESS)  # internal: the child process
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    sizes = parse_sizes(args.sizes)
+    if args.memory_of:
+        print(json.dumps({"peak_mib": peak_memory(args.memory_of, *sizes[0], device)}))
+        return
+
+    load = os.getloadavg()
+    cores = os.cpu_count() or 1
+    print(f"CPU {cpu_model()}, {cores} cores, torch CPU capability {torch.backends.cpu.get_cpu_capability()}, "
+          f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; torch {torch.__version__}, {args.threads} "
+          f"threads, device {device}" + (f" ({torch.cuda.get_device_name()})" if device == "cuda" else ""))
+    if device == "cpu" and load[0] > cores:
+        print(f"NOTE: the 1-minute load {load[0]:.2f} is above the {cores} cores: other work shares them, so these "
+              f"timings are not fit to report (the ratios less so than the milliseconds)")
+    if device == "cuda":
+        torch.backends.cudnn.allow_tf32 = False  # full float32, as the official code and the depth sources run
+    for H, W in sizes:
+        nets = {name: _build(name, H, W, device) for name in MODELS}
+        times: dict[str, list[float]] = {name: [] for name in MODELS}
+        with torch.inference_mode():
+            for net, x in nets.values():  # warm-up
+                net(*x)
+            _sync(device)
+            for _ in range(args.runs):
+                for name, (net, x) in nets.items():
+                    _sync(device)
+                    t0 = time.perf_counter()
+                    net(*x)
+                    _sync(device)
+                    times[name].append(time.perf_counter() - t0)
+        del nets
+        med = {name: statistics.median(v) for name, v in times.items()}
+        print(f"forward {H}x{W}, batch 1, fp32, median of {args.runs}:")
+        for name in MODELS:
+            print(f"  {name:12s} {1000 * med[name]:9.1f} ms   {med[name] / med['resnet50']:6.2f}x ResNet-50")
+        how = ("torch.cuda.max_memory_allocated" if device == "cuda"
+               else "a fresh process's second forward, peak RSS minus RSS before")
+        print(f"peak memory of one forward at {H}x{W} ({how}):")
+        for name in MODELS:
+            if device == "cuda":
+                mib = peak_memory(name, H, W, device)
+            else:
+                mib = _memory_in_subprocess(name, H, W, args.threads)
+            print(f"  {name:12s} {mib:9.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
