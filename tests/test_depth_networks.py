@@ -126,3 +126,39 @@ def test_a_wrong_checkpoint_is_one_line_naming_the_file_and_key_exit_2(dataset, 
         for n in needles:
             assert n in err, err
     assert not (dataset.root / "depth" / "psmnet").exists()  # refused before any folder was made
+
+
+def test_depth_generation_hands_a_batched_source_its_batches(dataset):
+    """``write_depth_maps`` gives a source ``batch_size`` frames a call (the last batch shorter), and checks and
+    writes each map as for a frame-by-frame source."""
+    from depthseg.depth.generate import write_depth_maps
+    from depthseg.depth.source import DepthSource
+
+    class Batched(DepthSource):
+        kind = "batched-test"
+        calls: list[int] = []
+
+        @classmethod
+        def from_spec(cls, spec):
+            return cls()
+
+        @property
+        def name(self):
+            return "batched-test"
+
+        @property
+        def batch_size(self):
+            return 3
+
+        def compute(self, frame):
+            raise AssertionError("a batched source is called through compute_batch")
+
+        def compute_batch(self, frames):
+            self.calls.append(len(frames))
+            return [np.full(f.shape, 1.0 + i, np.float32) for i, f in enumerate(frames)]
+
+    ids = dataset_frames(dataset)
+    summary = write_depth_maps(dataset, Batched(), ids, progress=False)
+    assert summary.written == 4 and Batched.calls == [3, 1]
+    values = [int(read_png_unchanged(dataset.depth("batched-test", fid))[0, 0]) for fid in ids]
+    assert values == [256, 512, 768, 256]  # each frame got its own map of its batch

@@ -13,6 +13,11 @@ folders they read in :attr:`DepthSource.requires`; :func:`depthseg.depth.generat
 ``OUT/depth/<name>/<id>.png`` exists for each of them and loads them into :attr:`Frame.inputs`. A source that
 reads some folders for some frames only (``pick``) requires none and checks them itself in :meth:`DepthSource.bind`
 and :meth:`DepthSource.plan`.
+
+A source computes one frame at a time (:meth:`DepthSource.compute`) unless it sets a
+:attr:`DepthSource.batch_size` above 1 and implements :meth:`DepthSource.compute_batch` (the network sources
+``psmnet`` and ``ssdc``: one forward for several frames); :func:`depthseg.depth.generate.write_depth_maps` hands it
+that many frames at a time.
 """
 
 from __future__ import annotations
