@@ -42,15 +42,15 @@ def weights(tmp_path_factory):
 
 
 def _agrees(png: np.ndarray, expected_m: np.ndarray) -> None:
-    """The written map is the forward's, to the PNG's 1/256 m (the source runs the BN-folded form: float32
-    rounding may move a value across a rounding boundary)."""
+    """The written map is the forward's, to the PNG's 1/256 m (a batch's float32 rounding may differ from one
+    frame's and move a value across a rounding boundary)."""
     want = encode_depth(expected_m).astype(np.int64)
     diff = np.abs(png.astype(np.int64) - want)
     assert diff.max() <= 1 and (diff == 0).mean() > 0.99, (diff.max(), (diff == 0).mean())
 
 
 def test_psmnet_writes_each_frame_of_its_shard_as_the_networks_disparity_in_depth(dataset, weights, capsys):
-    from scadc.inputs.psmnet import load_official_checkpoint, normalize
+    from scadc.inputs.psmnet import load_official_checkpoint, normalize, optimize_for_inference
 
     spec = f"psmnet?checkpoint={weights['psmnet']}&maxdisp=48&batch=2"  # maxdisp 48: a quarter of the 3-D work
     assert main(["depth", "--data", str(dataset.root), "--source", spec, "--shard", "1/2"]) == 0
@@ -62,7 +62,7 @@ def test_psmnet_writes_each_frame_of_its_shard_as_the_networks_disparity_in_dept
     assert record["kind"] == "psmnet" and record["variant"] == "stackhourglass" and record["maxdisp"] == 48
     assert record["checkpoint"] == "pretrained_model_KITTI2015.tar" and len(record["sha256"]) == 64
 
-    net = load_official_checkpoint(weights["psmnet"], maxdisp=48)
+    net = optimize_for_inference(load_official_checkpoint(weights["psmnet"], maxdisp=48))  # the source's form
     frame = load_frame(dataset, ids[1])
     left, right = (normalize(torch.from_numpy(im).permute(2, 0, 1)[None]) for im in (frame.rgb_left, frame.rgb_right))
     with torch.no_grad():
@@ -74,7 +74,7 @@ def test_psmnet_writes_each_frame_of_its_shard_as_the_networks_disparity_in_dept
 
 
 def test_ssdc_writes_every_frame_as_the_networks_completion(dataset, weights, capsys):
-    from scadc.inputs.ssdc import load_official_checkpoint
+    from scadc.inputs.ssdc import load_official_checkpoint, optimize_for_inference
 
     assert main(["depth", "--data", str(dataset.root), "--source", f"ssdc?checkpoint={weights['ssdc']}&batch=3",
                  "--name", "ssdc-ref"]) == 0  # a batch of 3 frames, then one of 1
@@ -85,7 +85,7 @@ def test_ssdc_writes_every_frame_as_the_networks_completion(dataset, weights, ca
     record = json.loads((folder / "source.json").read_text())
     assert (record["kind"], record["mode"], record["layers"]) == ("ssdc", "rgbd", 34)
 
-    net = load_official_checkpoint(weights["ssdc"])
+    net = optimize_for_inference(load_official_checkpoint(weights["ssdc"]))  # the form the source runs
     for fid in (ids[0], ids[3]):  # one of the 3-frame batch, the frame alone
         frame = load_frame(dataset, fid)
         rgb = torch.from_numpy(frame.rgb_left).permute(2, 0, 1)[None].float()
@@ -118,7 +118,10 @@ def test_a_wrong_checkpoint_is_one_line_naming_the_file_and_key_exit_2(dataset, 
         ("psmnet", ["psmnet?checkpoint=PATH"]),
         (f"ssdc?checkpoint={weights['ssdc']}&batch=-1", ["batch=-1"]),
         (f"psmnet?checkpoint={weights['psmnet']}&maxdisp=50", ["multiple of 4"]),
+        (f"ssdc?checkpoint={weights['ssdc']}&device=tpu", ["device='tpu'", "auto, cpu, cuda"]),
     ]
+    if not torch.cuda.is_available():
+        cases.append((f"ssdc?checkpoint={weights['ssdc']}&device=cuda", ["device=cuda: torch sees no CUDA device"]))
     for spec, needles in cases:
         assert main(["depth", "--data", str(dataset.root), "--source", spec]) == 2, spec
         err = capsys.readouterr().err

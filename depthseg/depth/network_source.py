@@ -120,7 +120,7 @@ class NetworkSource(DepthSource):
             raise DepthsegError(f"{self.checkpoint}: {self.kind} checkpoint file not found")
         self._name = check_folder_name(options.name, f"{self.kind} option name") if options.name else None
         self._sha = sha256(self.checkpoint)
-        self._device: str | None = None
+        self.device = resolve_device(options.device)
         self._net = self._load()  # a wrong file fails here, before any folder is touched
 
     def _load(self):
@@ -147,12 +147,6 @@ class NetworkSource(DepthSource):
     @property
     def name(self) -> str:
         return self._name or self.default_name()
-
-    @property
-    def device(self) -> str:
-        if self._device is None:
-            self._device = resolve_device(self.options.device)
-        return self._device
 
     @property
     def batch_size(self) -> int:

@@ -204,7 +204,7 @@ def regress_disparity(cost: torch.Tensor, maxdisp: int, size: tuple[int, int], a
     return torch.sum(prob * d, 1, keepdim=True)
 
 
-class _StereoNet(nn.Module):
+class StereoNet(nn.Module):
     """Padding (see the module doc), features of both views, the cost volume; subclasses give the 3-D part."""
 
     def __init__(self, maxdisp: int, align_corners: bool) -> None:
@@ -233,7 +233,7 @@ class _StereoNet(nn.Module):
         return disp[..., top:, : disp.shape[-1] - right_pad]
 
 
-class PSMNet(_StereoNet):
+class PSMNet(StereoNet):
     """The stacked-hourglass network (``models/stackhourglass.py``), the released one."""
 
     variant = "stackhourglass"
@@ -261,7 +261,7 @@ class PSMNet(_StereoNet):
         return regress_disparity(cost3, self.maxdisp, size, self.align_corners)
 
 
-class PSMNetBasic(_StereoNet):
+class PSMNetBasic(StereoNet):
     """The basic network (``models/basic.py``): five residual 3-D blocks, one classifier."""
 
     variant = "basic"
@@ -280,7 +280,7 @@ class PSMNetBasic(_StereoNet):
         return regress_disparity(self.classify(cost0), self.maxdisp, size, self.align_corners)
 
 
-def build_psmnet(variant: str = "stackhourglass", maxdisp: int = 192, align_corners: bool = True) -> _StereoNet:
+def build_psmnet(variant: str = "stackhourglass", maxdisp: int = 192, align_corners: bool = True) -> StereoNet:
     """``stackhourglass`` (:class:`PSMNet`) or ``basic`` (:class:`PSMNetBasic`), randomly initialised."""
     if variant == "stackhourglass":
         return PSMNet(maxdisp, align_corners)
@@ -303,7 +303,7 @@ def official_variant(state: dict[str, torch.Tensor]) -> str:
 
 
 def load_official_checkpoint(path: str | Path, variant: str | None = None, maxdisp: int = 192,
-                             align_corners: bool = True, map_location: str | torch.device = "cpu") -> _StereoNet:
+                             align_corners: bool = True, map_location: str | torch.device = "cpu") -> StereoNet:
     """A released PSMNet checkpoint as distributed, loaded strictly, in eval mode.
 
     The file is what ``finetune.py`` / ``main.py`` write: ``{'epoch', 'state_dict', 'train_loss', ...}`` with the
@@ -333,7 +333,7 @@ def load_official_checkpoint(path: str | Path, variant: str | None = None, maxdi
                         file_key=lambda k: names.get(k, "module." + k))
 
 
-def optimize_for_inference(model: _StereoNet) -> _StereoNet:
+def optimize_for_inference(model: StereoNet) -> StereoNet:
     """A new module with every BatchNorm folded into its convolution (2-D, 3-D and transposed 3-D), eval mode,
     no gradients; ``model`` is left untouched."""
     return _optimize(model)
