@@ -1,12 +1,12 @@
 """Forward time and peak memory of SCADC's input networks, PSMNet and SSDC, against ResNet-50 in the same run.
 
-    python bench/bench_input_networks.py [--runs 3] [--threads 2] [--sizes 352x1216,125x414] [--device auto]
+    python bench/bench_input_networks.py [--runs 3] [--threads 2] [--sizes 1216x352,414x125] [--device auto]
 
-At each size (H x W; default the KITTI Depth Completion crop 352x1216 and the demo world's 414x125) five forwards
+At each size (WIDTHxHEIGHT; default the KITTI Depth Completion crop 1216x352 and the demo world's 414x125) five forwards
 are timed, batch 1, fp32, interleaved call by call so that load from other processes hits them alike: PSMNet
 (stacked hourglass, maxdisp 192: the released KITTI configuration) and SSDC (rgbd, ResNet-34), each as built
 (eval mode) and in the inference form (``optimize_for_inference``: BatchNorm folded), and
-``torchvision.models.resnet50`` (3 channels, the same H x W). Weights are random (the time does not depend on
+``torchvision.models.resnet50`` (3 channels, the same size). Weights are random (the time does not depend on
 them). It prints each median of ``--runs`` (after one warm-up forward) and its ratio to ResNet-50.
 
 Peak memory of one forward: on CUDA ``torch.cuda.max_memory_allocated`` minus the allocation before it; on the CPU
@@ -14,7 +14,7 @@ each model runs in a fresh process and the figure is the peak resident set of it
 set just before it (Linux's ``VmHWM``, reset through ``/proc/self/clear_refs`` just before, so that building the
 model and the first call's loading of library code do not count; ``getrusage``'s ``ru_maxrss`` would also hold the
 parent process's peak). PSMNet pads a side below 256 rows or columns to 256 (its SPP needs it), so at the demo size
-it computes a 256x416 frame.
+it computes a 416x256 frame.
 
 The header gives the CPU model, torch's CPU capability and the load average; when the 1-minute load is above the
 core count the timings are flagged as not fit to report (other work is sharing the cores).
@@ -38,6 +38,7 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from depthseg.geometry.image_size import SIZE_HELP, parse_size  # noqa: E402
 from scadc.inputs import psmnet, ssdc  # noqa: E402
 
 MODELS = ("psmnet", "psmnet-fast", "ssdc", "ssdc-fast", "resnet50")
@@ -128,24 +129,21 @@ def peak_memory(name: str, H: int, W: int, device: str) -> float:
 
 
 def _memory_in_subprocess(name: str, H: int, W: int, threads: int) -> float:
-    res = subprocess.run([sys.executable, __file__, "--memory-of", name, "--sizes", f"{H}x{W}", "--threads",
+    res = subprocess.run([sys.executable, __file__, "--memory-of", name, "--sizes", f"{W}x{H}", "--threads",
                           str(threads), "--device", "cpu"], capture_output=True, text=True, check=True)
     return json.loads(res.stdout)["peak_mib"]
 
 
 def parse_sizes(text: str) -> list[tuple[int, int]]:
-    sizes = []
-    for item in text.split(","):
-        h, _, w = item.lower().partition("x")
-        sizes.append((int(h), int(w)))
-    return sizes
+    """``"1216x352,414x125"`` (WIDTHxHEIGHT each) -> ``[(H, W), ...]``."""
+    return [parse_size(item, "--sizes").hw for item in text.split(",")]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3, help="timed forwards per model and size (median)")
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
-    ap.add_argument("--sizes", default="352x1216,125x414", help="HxW[,HxW...]")
+    ap.add_argument("--sizes", default="1216x352,414x125", help=f"input sizes, comma-separated, each {SIZE_HELP}")
     ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     ap.add_argument("--memory-of", choices=MODELS, help=argparse.SUPPRESS)  # internal: the child process
     args = ap.parse_args()
@@ -182,12 +180,12 @@ def main() -> None:
                     times[name].append(time.perf_counter() - t0)
         del nets
         med = {name: statistics.median(v) for name, v in times.items()}
-        print(f"forward {H}x{W}, batch 1, fp32, median of {args.runs}:")
+        print(f"forward {W}x{H}, batch 1, fp32, median of {args.runs}:")
         for name in MODELS:
             print(f"  {name:12s} {1000 * med[name]:9.1f} ms   {med[name] / med['resnet50']:6.2f}x ResNet-50")
         how = ("torch.cuda.max_memory_allocated" if device == "cuda"
                else "a fresh process's second forward, peak RSS minus RSS before")
-        print(f"peak memory of one forward at {H}x{W} ({how}):")
+        print(f"peak memory of one forward at {W}x{H} ({how}):")
         for name in MODELS:
             if device == "cuda":
                 mib = peak_memory(name, H, W, device)

@@ -52,7 +52,7 @@ def _agrees(png: np.ndarray, expected_m: np.ndarray) -> None:
 def test_psmnet_writes_each_frame_of_its_shard_as_the_networks_disparity_in_depth(dataset, weights, capsys):
     from scadc.inputs.psmnet import load_official_checkpoint, normalize, optimize_for_inference
 
-    spec = f"psmnet?checkpoint={weights['psmnet']}&maxdisp=48&batch=2"  # maxdisp 48: a quarter of the 3-D work
+    spec = f"psmnet:checkpoint={weights['psmnet']},maxdisp=48,batch=2"  # maxdisp 48: a quarter of the 3-D work
     assert main(["depth", "--data", str(dataset.root), "--source", spec, "--shard", "1/2"]) == 0
     assert "depth psmnet-maxdisp-48 (shard 1/2: 2 of 4 frames): 2 written" in capsys.readouterr().out
     folder = dataset.root / "depth" / "psmnet-maxdisp-48"
@@ -76,7 +76,7 @@ def test_psmnet_writes_each_frame_of_its_shard_as_the_networks_disparity_in_dept
 def test_ssdc_writes_every_frame_as_the_networks_completion(dataset, weights, capsys):
     from scadc.inputs.ssdc import load_official_checkpoint, optimize_for_inference
 
-    assert main(["depth", "--data", str(dataset.root), "--source", f"ssdc?checkpoint={weights['ssdc']}&batch=3",
+    assert main(["depth", "--data", str(dataset.root), "--source", f"ssdc:checkpoint={weights['ssdc']},batch=3",
                  "--name", "ssdc-ref"]) == 0  # a batch of 3 frames, then one of 1
     assert "depth ssdc-ref: 4 written" in capsys.readouterr().out
     folder = dataset.root / "depth" / "ssdc-ref"
@@ -98,7 +98,7 @@ def test_ssdc_writes_every_frame_as_the_networks_completion(dataset, weights, ca
 
 def test_sources_pickle_without_their_network(weights):
     """``--workers`` sends the source to worker processes, which load the network themselves."""
-    source = build_source(f"ssdc?checkpoint={weights['ssdc']}&device=cpu")
+    source = build_source(f"ssdc:checkpoint={weights['ssdc']},device=cpu")
     clone = pickle.loads(pickle.dumps(source))
     assert clone._net is None and clone.config() == source.config() and clone.batch_size == 1
     assert clone.network() is not None
@@ -111,24 +111,25 @@ def test_a_wrong_checkpoint_is_one_line_naming_the_file_and_key_exit_2(dataset, 
     del state["classify.2.weight"]
     bad = save_psmnet_checkpoint(tmp_path / "bad.tar", state)
     cases = [
-        (f"psmnet?checkpoint={bad}", [str(bad), "missing key 'module.classify.2.weight'"]),
-        (f"ssdc?checkpoint={weights['psmnet']}", [str(weights["psmnet"]), "no 'model' entry", "'state_dict'"]),
-        (f"psmnet?checkpoint={weights['ssdc']}", [str(weights["ssdc"]), "no 'state_dict' entry"]),
-        (f"psmnet?checkpoint={tmp_path / 'none.tar'}", ["none.tar", "not found"]),
-        ("psmnet", ["psmnet?checkpoint=PATH"]),
-        (f"ssdc?checkpoint={weights['ssdc']}&batch=-1", ["batch=-1"]),
-        (f"psmnet?checkpoint={weights['psmnet']}&maxdisp=50", ["multiple of 4"]),
-        (f"ssdc?checkpoint={weights['ssdc']}&device=tpu", ["device='tpu'", "auto, cpu, cuda"]),
+        (f"psmnet:checkpoint={bad}", [str(bad), "missing key 'module.classify.2.weight'"]),
+        (f"ssdc:checkpoint={weights['psmnet']}", [str(weights["psmnet"]), "no 'model' entry", "'state_dict'"]),
+        (f"psmnet:checkpoint={weights['ssdc']}", [str(weights["ssdc"]), "no 'state_dict' entry"]),
+        (f"psmnet:checkpoint={tmp_path / 'none.tar'}", ["none.tar", "not found"]),
+        ("psmnet", ["psmnet:checkpoint=PATH"]),
+        (f"ssdc:checkpoint={weights['ssdc']},batch=-1", ["batch=-1"]),
+        (f"psmnet:checkpoint={weights['psmnet']},maxdisp=50", ["multiple of 4"]),
+        (f"ssdc:checkpoint={weights['ssdc']},device=tpu", ["device='tpu'", "auto, cpu, cuda"]),
     ]
     if not torch.cuda.is_available():
-        cases.append((f"ssdc?checkpoint={weights['ssdc']}&device=cuda", ["device=cuda: torch sees no CUDA device"]))
+        cases.append((f"ssdc:checkpoint={weights['ssdc']},device=cuda", ["device=cuda: torch sees no CUDA device"]))
     for spec, needles in cases:
         assert main(["depth", "--data", str(dataset.root), "--source", spec]) == 2, spec
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("depthseg depth: error: "), err
         for n in needles:
             assert n in err, err
-    assert not (dataset.root / "depth" / "psmnet").exists()  # refused before any folder was made
+    for folder in ("psmnet", "ssdc"):  # refused before any folder was made
+        assert not (dataset.root / "depth" / folder).exists(), folder
 
 
 def test_depth_generation_hands_a_batched_source_its_batches(dataset):

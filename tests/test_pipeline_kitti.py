@@ -31,23 +31,37 @@ def test_run_refuses_an_unknown_config_key(tmp_path, capsys):
 
 def test_the_papers_inputs_psmnet_and_ssdc_can_feed_scadc(tmp_path, capsys):
     """stages.stereo / stages.lidar select the released networks: their depth stages run one process each (the
-    network batches frames), SCADC trains on their folders; the default stays SGBM + IP-Basic."""
-    from .input_network_fixtures import psmnet_checkpoint, ssdc_checkpoint
-
-    psm = psmnet_checkpoint(tmp_path / "pretrained_model_KITTI2015.tar")
-    ssdc = ssdc_checkpoint(tmp_path / "model_best.pth.tar")
+    network batches frames), SCADC trains on their folders; --plan needs no weights (the folders are named from
+    the specs); the default stays SGBM + IP-Basic."""
+    weights = tmp_path / "not_yet" / "weights"
+    psm, ssdc = weights / "pretrained_model_KITTI2015.tar", weights / "model_best.pth.tar"
     out = tmp_path / "kitti"
     assert main(["run", "--config", "configs/kitti.yaml", "--plan", f"paths.out={out}",
-                 f"stages.stereo=psmnet?checkpoint={psm}", f"stages.lidar=ssdc?checkpoint={ssdc}"]) == 0
+                 f"stages.stereo=psmnet:checkpoint={psm},batch=2", f"stages.lidar=ssdc:checkpoint={ssdc}"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    depth = [shlex.split(ln) for ln in lines if ln.startswith("depthseg depth ")]  # the plan quotes the specs
-    psm_runs = [a for a in depth if a[a.index("--source") + 1] == f"psmnet?checkpoint={psm}"]
-    ssdc_runs = [a for a in depth if a[a.index("--source") + 1] == f"ssdc?checkpoint={ssdc}"]
+    depth = [shlex.split(ln) for ln in lines if ln.startswith("depthseg depth ")]
+    psm_runs = [a for a in depth if a[a.index("--source") + 1] == f"psmnet:checkpoint={psm},batch=2"]
+    ssdc_runs = [a for a in depth if a[a.index("--source") + 1] == f"ssdc:checkpoint={ssdc}"]
     assert len(psm_runs) == len(ssdc_runs) == 2  # Depth Completion and Semantics
     assert all(a[-2:] == ["--workers", "1"] for a in psm_runs + ssdc_runs)
+    assert f"depth --data {out}/dc --source psmnet:checkpoint={psm},batch=2 --workers 1" in "\n".join(lines)
     train = next(ln for ln in lines if "train-depth" in ln)
     assert "data.stereo=psmnet" in train and "data.lidar=ssdc" in train
+    assert any(ln.endswith("--source psmnet --source ssdc --source scadc --gt groundtruth --split val --overwrite")
+               for ln in lines)  # evaluate-depth scores the two input folders
+    assert not weights.parent.exists()
     assert main(["run", "--config", "configs/kitti.yaml", "--plan", f"paths.out={out}"]) == 0
     default = capsys.readouterr().out
     assert "--source sgbm --workers 8" in default and "--source ipbasic --workers 8" in default
     assert "data.stereo=sgbm" in default and "--source psmnet" not in default and "data.lidar=ipbasic" in default
+
+
+def test_plan_names_the_folder_of_an_external_source_that_does_not_exist_yet(tmp_path, capsys):
+    """The stereo maps of a network run elsewhere (PSMNet) are named from the spec: --plan needs no folder."""
+    out, psm = tmp_path / "kitti", tmp_path / "not_yet" / "disp_psmnet"
+    assert main(["run", "--config", "configs/kitti.yaml", "--plan", f"paths.out={out}",
+                 f"stages.stereo=external:{psm},kind=disparity"]) == 0
+    printed = capsys.readouterr().out
+    assert f"depth --data {out}/dc --source external:{psm},kind=disparity" in printed
+    assert "data.stereo=external-disp_psmnet" in printed and "--source external-disp_psmnet" in printed
+    assert not psm.parent.exists()

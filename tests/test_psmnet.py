@@ -54,7 +54,7 @@ def test_parity_with_the_official_outputs(refs, variant, align):
 
 @pytest.mark.slow
 def test_full_frame_is_padded_as_submission_py_and_cropped_back(refs):
-    """The unpadded 375x1242 pair in, the reference (computed on submission.py's padded 384x1248) cropped out."""
+    """The unpadded 1242x375 pair in, the reference (computed on submission.py's padded 1248x384) cropped out."""
     root, inputs = refs
     case = inputs["kitti46_full_padded"]
     top, right = case["top_pad"], case["right_pad"]

@@ -1,6 +1,7 @@
 """What the network depth sources (``psmnet``, ``ssdc``) share: released weights, device, batches of frames.
 
-Options common to both (read in :func:`network_options`, the one place that parses them)::
+Options common to both (:class:`NetworkParams`, read with :func:`read_params`), e.g.
+``psmnet:checkpoint=weights/pretrained_model_KITTI2015.tar,batch=2``::
 
     checkpoint=PATH   the released checkpoint file (required)
     name=FOLDER       the output folder under depth/ (default: the source's kind)
@@ -12,7 +13,8 @@ The device, the batch size and TF32 are how the maps are computed, not what they
 are not in ``source.json``: a folder can be filled by a GPU run and a CPU run alike (``--shard``). The checkpoint
 file's name and SHA-256 are (not its path: the same file elsewhere is the same setting). The network is the fast
 inference form (BatchNorm folded: ``optimize_for_inference``), loaded once per process (``--workers`` processes load
-their own); frames of one size form one batch.
+their own); frames of one size form one batch. Building a source reads no file and asks torch nothing: the device
+is resolved and the checkpoint read in :meth:`NetworkSource.bind`, before any output folder is made.
 """
 
 from __future__ import annotations
@@ -23,16 +25,18 @@ from abc import abstractmethod
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
 from depthseg.depth.frame import Frame
-from depthseg.depth.source import DepthSource, Options, SourceSpec, check_folder_name, parse_bool
+from depthseg.depth.source import DepthSource, Options, SourceSpec, check_folder_name
 from depthseg.errors import DepthsegError
 
 DEVICES = ("auto", "cpu", "cuda")
 CUDA_BATCH = 4
+
+P = TypeVar("P", bound="NetworkParams")
 
 
 def sha256(path: Path) -> str:
@@ -45,31 +49,32 @@ def sha256(path: Path) -> str:
 
 
 @dataclass(frozen=True)
-class NetworkOptions:
-    """The options every network source takes (see the module doc)."""
+class NetworkParams:
+    """The options every network source takes (see the module doc); a source's own params extend it and are read
+    with ``Options(spec).fill(...)``."""
 
     checkpoint: str
-    name: str | None = None
+    name: str = ""
     device: str = "auto"
     batch: int = 0
     tf32: bool = False
 
 
-def network_options(spec: SourceSpec, opts: Options) -> NetworkOptions:
-    """Read the common options from a spec (the source's own are read from ``opts`` by the caller, then
-    ``opts.done()``)."""
-    if spec.arg is not None:
-        raise DepthsegError(f"source {spec.text!r}: {spec.name} takes no ':ARG' (use ?checkpoint=PATH)")
-    checkpoint = opts.get("checkpoint", "", str)
-    name = opts.get("name", "", str) or None
-    device = opts.get("device", "auto", str, DEVICES)
-    batch = opts.get("batch", 0, int)
-    tf32 = opts.get("tf32", False, parse_bool)
-    if not checkpoint:
-        raise DepthsegError(f"source {spec.text!r}: give the released weights, {spec.name}?checkpoint=PATH")
-    if batch < 0:
-        raise DepthsegError(f"source {spec.text!r}: option batch={batch} must be 0 (automatic) or positive")
-    return NetworkOptions(checkpoint, name, device, batch, tf32)
+def read_params(spec: SourceSpec, params: type[P]) -> P:
+    """``params`` (a :class:`NetworkParams` dataclass) filled from ``spec``: unknown options refused, ``device``
+    one of :data:`DEVICES`, ``batch`` not negative, ``name`` a folder name. Reads no file.
+
+    Raises:
+        DepthsegError: a missing ``checkpoint``, an unknown or bad option.
+    """
+    if not dict(spec.params).get("checkpoint"):
+        raise DepthsegError(f"source {spec.text!r}: give the released weights, {spec.name}:checkpoint=PATH")
+    values = Options(spec).fill(params, choices={"device": DEVICES})
+    if values.batch < 0:
+        raise DepthsegError(f"source {spec.text!r}: option batch={values.batch} must be 0 (automatic) or positive")
+    if values.name:
+        check_folder_name(values.name, f"{spec.name} option name")
+    return values
 
 
 def resolve_device(device: str) -> str:
@@ -109,50 +114,90 @@ def same_size_runs(frames: Sequence[Frame], size: int) -> Iterator[list[int]]:
 class NetworkSource(DepthSource):
     """A source that runs a released network over batches of frames.
 
-    Subclasses set :attr:`kind`, implement :meth:`load_network` (the fast form on the CPU) and :meth:`forward`
-    (a batch of frames of one size -> ``[B, H, W]`` metres), and may add settings to :meth:`settings`.
+    Subclasses set :attr:`kind` and :attr:`params_type` (their options: :class:`NetworkParams` or a dataclass
+    extending it), implement :meth:`load_network` (the fast form on the CPU) and :meth:`forward` (a batch of frames
+    of one size -> ``[B, H, W]`` metres), and may add settings to :meth:`settings`.
+
+    Building the source reads no file (its folder name comes from the options alone: ``depthseg run --plan`` needs
+    no weights) and asks torch nothing; :meth:`bind` resolves the device (``device=cuda`` without CUDA refused) and
+    reads the checkpoint, so a wrong file stops ``depthseg depth`` before any folder is made.
     """
 
-    def __init__(self, options: NetworkOptions) -> None:
-        self.options = options
-        self.checkpoint = Path(options.checkpoint)
-        if not self.checkpoint.is_file():
-            raise DepthsegError(f"{self.checkpoint}: {self.kind} checkpoint file not found")
-        self._name = check_folder_name(options.name, f"{self.kind} option name") if options.name else None
-        self._sha = sha256(self.checkpoint)
-        self.device = resolve_device(options.device)
-        self._net = self._load()  # a wrong file fails here, before any folder is touched
+    params_type: ClassVar[type[NetworkParams]] = NetworkParams
 
-    def _load(self):
-        try:
-            return self.load_network()
-        except ValueError as e:  # the model packages' CheckpointError: one line naming the file and the key
-            raise DepthsegError(str(e)) from None
+    def __init__(self, params: NetworkParams) -> None:
+        self.params = params
+        self.checkpoint = Path(params.checkpoint)
+        self._device: str | None = None
+        self._sha: str | None = None
+        self._net = None
+
+    @classmethod
+    def from_spec(cls, spec: SourceSpec) -> NetworkSource:
+        return cls(read_params(spec, cls.params_type))
 
     @abstractmethod
     def load_network(self):
-        """The network in its inference form, on the CPU, from ``self.checkpoint`` (raises ValueError)."""
+        """The network in its inference form, on the CPU, from ``self.checkpoint`` (raises ValueError); records
+        what the file tells (:meth:`settings`)."""
 
     @abstractmethod
     def forward(self, net, frames: Sequence[Frame], device: str) -> np.ndarray:
         """``[B, H, W] float32`` metres of frames of one size."""
 
     def settings(self) -> dict[str, Any]:
-        """What, besides the checkpoint, determines the maps (``source.json``)."""
+        """What, besides the checkpoint, determines the maps (``source.json``; read after :meth:`load`)."""
         return {}
 
     def default_name(self) -> str:
+        """The output folder without ``name=``, from the options alone."""
         return self.kind
 
     @property
     def name(self) -> str:
-        return self._name or self.default_name()
+        return self.params.name or self.default_name()
+
+    @property
+    def device(self) -> str:
+        """``cpu`` or ``cuda`` (``device=auto`` resolved on first use).
+
+        Raises:
+            DepthsegError: ``device=cuda`` and torch sees no CUDA device.
+        """
+        if self._device is None:
+            self._device = resolve_device(self.params.device)
+        return self._device
 
     @property
     def batch_size(self) -> int:
-        return self.options.batch or (CUDA_BATCH if self.device == "cuda" else 1)
+        return self.params.batch or (CUDA_BATCH if self.device == "cuda" else 1)
+
+    def load(self):
+        """The network in its inference form on the CPU, read from the checkpoint once a process (its SHA-256 once).
+
+        Raises:
+            DepthsegError: the device cannot be had, the file is missing, or it is not this network's released
+                checkpoint (one line naming the file and the first bad key).
+        """
+        if self._net is None:
+            _ = self.device  # a device=cuda without CUDA is refused before the file is read
+            if not self.checkpoint.is_file():
+                raise DepthsegError(f"{self.checkpoint}: {self.kind} checkpoint file not found")
+            try:
+                self._net = self.load_network()
+            except ValueError as e:  # the model packages' CheckpointError: one line naming the file and the key
+                raise DepthsegError(str(e)) from None
+            if self._sha is None:
+                self._sha = sha256(self.checkpoint)
+        return self._net
+
+    def bind(self, layout: Any) -> None:
+        """Resolve the device and read the checkpoint, so that a wrong file stops the run before any folder is
+        made."""
+        self.load()
 
     def config(self) -> dict[str, Any]:
+        self.load()
         # the file's name and content, not its path: the same weights elsewhere are the same setting
         return {"kind": self.kind, "checkpoint": self.checkpoint.name, "sha256": self._sha, **self.settings()}
 
@@ -161,11 +206,10 @@ class NetworkSource(DepthSource):
 
     def network(self):
         """The network on this source's device (loaded once a process)."""
-        if self._net is None:
-            self._net = self._load()
-        if next(self._net.parameters()).device.type != self.device:
-            self._net = self._net.to(self.device)
-        return self._net
+        net = self.load()
+        if next(net.parameters()).device.type != self.device:
+            self._net = net = net.to(self.device)
+        return net
 
     def compute(self, frame: Frame) -> np.ndarray:
         return self.compute_batch([frame])[0]
@@ -175,7 +219,7 @@ class NetworkSource(DepthSource):
 
         out: list[np.ndarray | None] = [None] * len(frames)
         net = self.network()
-        with torch.inference_mode(), tf32_mode(self.options.tf32):
+        with torch.inference_mode(), tf32_mode(self.params.tf32):
             for idx in same_size_runs(frames, self.batch_size):
                 maps = self.forward(net, [frames[i] for i in idx], self.device)
                 for i, m in zip(idx, maps, strict=True):

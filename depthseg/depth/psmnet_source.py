@@ -2,7 +2,8 @@
 
 Spec::
 
-    psmnet?checkpoint=pretrained_model_KITTI2015.tar
+    psmnet:checkpoint=pretrained_model_KITTI2015.tar
+    psmnet:checkpoint=weights/pretrained_model_KITTI2015.tar,maxdisp=192,batch=2,device=cuda
 
 Options: ``maxdisp=N`` (disparity range, default 192 as the released KITTI models; a multiple of 4),
 ``align_corners=0|1`` (default 1, the KITTI models'; 0 for the 2021 SceneFlow model), and the network sources'
@@ -11,45 +12,57 @@ or basic) is read from the checkpoint's keys.
 
 Each frame's images are normalised as ``submission.py`` does, padded on the top and right (a multiple of 16, at
 least 256) and the disparity cropped back; depth is ``focal * baseline / disparity`` with the frame's own
-calibration (as ``external:DIR?kind=disparity``). The output folder is ``psmnet``, with ``-maxdisp-N`` /
-``-align_corners-false`` appended for non-default settings, unless ``name=`` is given.
+calibration (as ``external:DIR,kind=disparity``). The output folder is ``psmnet``, with ``-maxdisp-N`` /
+``-align_corners-false`` appended for non-default settings, unless ``name=`` is given: named from the options
+alone, the checkpoint is read when the maps are written (:meth:`NetworkSource.bind`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from depthseg.depth.frame import Frame
-from depthseg.depth.network_source import NetworkOptions, NetworkSource, network_options
-from depthseg.depth.source import Options, SourceSpec, option_suffix, parse_bool
+from depthseg.depth.network_source import NetworkParams, NetworkSource
+from depthseg.depth.source import option_suffix
 from depthseg.errors import DepthsegError
 from depthseg.geometry.disparity import disparity_to_depth
 
-DEFAULTS = {"maxdisp": 192, "align_corners": True}
+
+@dataclass(frozen=True)
+class PSMNetParams(NetworkParams):
+    """The options of ``psmnet`` (see the module doc)."""
+
+    maxdisp: int = 192
+    align_corners: bool = True
+
+
+DEFAULTS = {"maxdisp": PSMNetParams.maxdisp, "align_corners": PSMNetParams.align_corners}
 
 
 class PSMNetSource(NetworkSource):
     """PSMNet depth of the left camera from image_2 and image_3."""
 
     kind = "psmnet"
+    params_type = PSMNetParams
+    params: PSMNetParams
 
-    def __init__(self, options: NetworkOptions, maxdisp: int = 192, align_corners: bool = True) -> None:
-        if maxdisp < 4 or maxdisp % 4:
-            raise DepthsegError(f"psmnet: maxdisp must be a positive multiple of 4, got {maxdisp}")
-        self.maxdisp, self.align_corners = maxdisp, align_corners
-        super().__init__(options)
+    def __init__(self, params: PSMNetParams) -> None:
+        if params.maxdisp < 4 or params.maxdisp % 4:
+            raise DepthsegError(f"psmnet: maxdisp must be a positive multiple of 4, got {params.maxdisp}")
+        super().__init__(params)
+        self.variant: str | None = None  # stackhourglass or basic, told by the checkpoint's keys
 
-    @classmethod
-    def from_spec(cls, spec: SourceSpec) -> PSMNetSource:
-        opts = Options(spec)
-        common = network_options(spec, opts)
-        maxdisp = opts.get("maxdisp", DEFAULTS["maxdisp"], int)
-        align_corners = opts.get("align_corners", DEFAULTS["align_corners"], parse_bool)
-        opts.done()
-        return cls(common, maxdisp, align_corners)
+    @property
+    def maxdisp(self) -> int:
+        return self.params.maxdisp
+
+    @property
+    def align_corners(self) -> bool:
+        return self.params.align_corners
 
     def load_network(self):
         from scadc.inputs.psmnet import load_official_checkpoint, optimize_for_inference

@@ -2,16 +2,17 @@
 
 Spec::
 
-    ssdc?checkpoint=model_best.pth.tar
+    ssdc:checkpoint=model_best.pth.tar
+    ssdc:checkpoint=weights/model_best.pth.tar,batch=8
 
 Options: the network sources' ``name``, ``device``, ``batch``, ``tf32`` (:mod:`depthseg.depth.network_source`).
 The input mode (``rgbd``, the supervised release; ``gd``, the self-supervised one) is read from the checkpoint's
 first layer.
 
 The network sees image_2 as RGB 0..255 and the frame's velodyne_raw in metres (0 = no return), at the frame's
-size (padded on the top and right to a multiple of 16 and cropped back; the official loader crops 352x1216
+size (padded on the top and right to a multiple of 16 and cropped back; the official loader crops 1216x352
 instead). Its output is dense, with the official 0.9 m floor. The output folder is ``ssdc`` unless ``name=``
-is given.
+is given (named from the options alone; the checkpoint is read when the maps are written).
 """
 
 from __future__ import annotations
@@ -22,8 +23,7 @@ from typing import Any
 import numpy as np
 
 from depthseg.depth.frame import Frame
-from depthseg.depth.network_source import NetworkSource, network_options
-from depthseg.depth.source import Options, SourceSpec
+from depthseg.depth.network_source import NetworkParams, NetworkSource
 
 
 class SSDCSource(NetworkSource):
@@ -31,12 +31,10 @@ class SSDCSource(NetworkSource):
 
     kind = "ssdc"
 
-    @classmethod
-    def from_spec(cls, spec: SourceSpec) -> SSDCSource:
-        opts = Options(spec)
-        common = network_options(spec, opts)
-        opts.done()
-        return cls(common)
+    def __init__(self, params: NetworkParams) -> None:
+        super().__init__(params)
+        self.mode: str | None = None  # rgbd or gd, and the encoder's depth: told by the checkpoint
+        self.layers: int | None = None
 
     def load_network(self):
         from scadc.inputs.ssdc import load_official_checkpoint, optimize_for_inference

@@ -23,7 +23,7 @@ Module and parameter names are the official ones. The encoder is torchvision's R
 without its stem, at full resolution on the 64-channel first layer; the model's own layers use LeakyReLU(0.2).
 
 Deliberate choice beyond the official code: the official network needs H and W to be multiples of 16 (its
-loader crops 352x1216); other sizes are padded with zeros (black image, no lidar) on the top and right up to the
+loader crops 1216x352); other sizes are padded with zeros (black image, no lidar) on the top and right up to the
 next multiple of 16 and cropped off the output, as PSMNet's ``submission.py`` pads.
 """
 
