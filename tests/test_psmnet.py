@@ -114,6 +114,9 @@ def test_inference_form_is_a_new_module_with_the_same_outputs():
     with torch.no_grad():
         a, b = net(x, x.roll(2, -1)), fast(x, x.roll(2, -1))
     assert _rel(b, a) < 1e-4
+    with pytest.raises(RuntimeError, match="optimize_for_inference"):  # the copy is inference-only
+        fast.train()
+    net.train()
 
 
 # ---- the converter: the released layout, and one-line errors naming the file and the key ----------------------

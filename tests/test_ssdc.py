@@ -107,6 +107,9 @@ def test_inference_form_is_a_new_module_with_the_same_outputs(gd_state):
     with torch.no_grad():
         a, b = net(rgb, sparse), fast(rgb, sparse)
     assert float(a.std()) > 0 and _rel(b, a) < 1e-4
+    with pytest.raises(RuntimeError, match="optimize_for_inference"):  # the copy is inference-only
+        fast.train()
+    net.train()
 
 
 # ---- one-line errors naming the file and the key ---------------------------------------------------------------

@@ -8,6 +8,7 @@ control of two RGB experts). Every YAML file under ``configs/`` lists every key.
 from __future__ import annotations
 
 import dataclasses
+import types
 from collections.abc import Mapping
 from typing import Any, Literal
 
@@ -31,8 +32,8 @@ class ModelConfig:
         input: what an ``adapnet_pp`` reads: ``rgb`` or ``depth`` (the encoded depth of ``data.depth_source``).
         backbone: ``resnet50`` (the paper's), ``resnet34`` or ``resnet18`` (light CPU presets).
         width: channel multiplier of every layer (1.0 = the paper's).
-        weights: ``imagenet`` (torchvision's ImageNet body weights, also for the depth expert as the authors did)
-            or ``none``.
+        weights_backbone: ``imagenet`` (torchvision's ImageNet body weights, also for the depth expert as the
+            authors did) or ``none`` (torchvision's name; the old key ``weights`` is refused naming this one).
         rates: multiscale dilation rates, ``released`` (all 2) or ``paper``.
         aspp_rates: eASPP rates, (3, 6, 12) or (6, 12, 18) (the 19-class Cityscapes models).
         dropout: dropout after block 4 (0.7).
@@ -45,12 +46,15 @@ class ModelConfig:
     input: Literal["rgb", "depth"] = "rgb"
     backbone: Literal["resnet50", "resnet34", "resnet18"] = "resnet50"
     width: float = 1.0
-    weights: Literal["imagenet", "none"] = "imagenet"
+    weights_backbone: Literal["imagenet", "none"] = "imagenet"
     rates: Literal["released", "paper"] = "released"
     aspp_rates: tuple[int, int, int] = (3, 6, 12)
     dropout: float = 0.7
     num_classes: int = 19
     init_checkpoint: str = ""
+
+    #: old key -> new key (refused naming the new one; see depthseg.engine.config); not a field
+    RENAMED_KEYS = types.MappingProxyType({"weights": "weights_backbone"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,6 +138,9 @@ class JointConfig:
     depth_loss_weight: float = 0.1
     scadc: SCADCConfig = dataclasses.field(default_factory=SCADCConfig)
 
+    #: old key -> new key (refused naming the new one; see depthseg.engine.config); not a field
+    RENAMED_KEYS = types.MappingProxyType({"stereo_source": "stereo", "lidar_source": "lidar"})
+
 
 @dataclasses.dataclass(frozen=True)
 class SegConfig:
@@ -183,18 +190,16 @@ class SegConfig:
             raise ConfigError("fusion.expert_lr_scale: must be > 0")
 
 
-#: section -> {old key: key now} of keys renamed since checkpoints were written (SCADC's inputs got one name each)
-RENAMED_KEYS = {"joint": {"stereo_source": "stereo", "lidar_source": "lidar"}}
-
-
 def checkpoint_config(config: Any) -> Any:
-    """A checkpoint's ``config`` dict with the keys of :data:`RENAMED_KEYS` under their names now, so that a
-    checkpoint written before the rename still loads (a YAML file gets no such help: its loader names the valid
-    keys). Anything but a mapping is returned as it is, for the config loader to refuse."""
+    """A checkpoint's ``config`` dict with the keys its sections renamed since it was written (each section's
+    ``RENAMED_KEYS``: ``model.weights`` -> ``weights_backbone``, ``joint.stereo_source`` -> ``stereo``) under their
+    names now: checkpoints are results and stay readable, while a config file with an old key is refused naming the
+    new one. Anything but a mapping is returned as it is, for the config loader to refuse."""
     if not isinstance(config, Mapping):
         return config
     out = dict(config)
-    for section, renames in RENAMED_KEYS.items():
-        if isinstance(out.get(section), Mapping):
-            out[section] = {renames.get(k, k): v for k, v in out[section].items()}
+    for field in dataclasses.fields(SegConfig):
+        renames = getattr(field.default_factory, "RENAMED_KEYS", None)
+        if renames and isinstance(out.get(field.name), Mapping):
+            out[field.name] = {renames.get(k, k): v for k, v in out[field.name].items()}
     return out

@@ -1,8 +1,9 @@
 """The inference form of the input networks: every BatchNorm folded into the convolution before it.
 
-``optimize_for_inference(model)`` means the same here as in the rest of the project: it **returns a new module**
-(eval mode, no gradients) computing the same outputs to float32 rounding, and leaves ``model`` untouched. The
-folding is torch's own :func:`torch.nn.utils.fusion.fuse_conv_bn_eval`.
+``optimize_for_inference(model)`` means the same here as in the rest of the project (``scadc``, ``ssma``): it
+**returns a new module** (eval mode, no gradients) computing the same outputs to float32 rounding, leaves ``model``
+untouched, and the new module is inference-only: its ``train()`` raises (:class:`InferenceForm`, the networks'
+base). The folding is torch's own :func:`torch.nn.utils.fusion.fuse_conv_bn_eval`.
 """
 
 from __future__ import annotations
@@ -17,6 +18,18 @@ _CONVS = (nn.Conv2d, nn.Conv3d)
 _TRANSPOSED = (nn.ConvTranspose2d, nn.ConvTranspose3d)
 _BNS = (nn.BatchNorm2d, nn.BatchNorm3d)
 _PAIRS = (("conv1", "bn1"), ("conv2", "bn2"), ("conv3", "bn3"))  # torchvision's residual blocks
+
+
+class InferenceForm(nn.Module):
+    """Base of the input networks: ``train()`` refuses the inference form :func:`optimize_for_inference` made (its
+    BatchNorms are folded away, so it cannot train)."""
+
+    inference_only = False
+
+    def train(self, mode: bool = True) -> InferenceForm:
+        if mode and self.inference_only:
+            raise RuntimeError("this network is the inference form optimize_for_inference() made and cannot train")
+        return super().train(mode)
 
 
 def _fusable(conv: nn.Module, bn: nn.Module) -> bool:
@@ -51,12 +64,14 @@ def fold_batchnorm(model: nn.Module) -> int:
 
 @torch.no_grad()
 def optimize_for_inference(model: nn.Module, channels_last: bool = False) -> nn.Module:
-    """A new module: a copy of ``model`` in eval mode with its BatchNorms folded, no gradients; optionally with
-    ``torch.channels_last`` weights (2-D networks). ``model`` itself is left as it is."""
+    """A new module: a copy of ``model`` in eval mode with its BatchNorms folded, no gradients, inference-only (an
+    :class:`InferenceForm`'s ``train()`` raises); optionally with ``torch.channels_last`` weights (2-D networks).
+    ``model`` itself is left as it is."""
     fast = copy.deepcopy(model).eval()
     fold_batchnorm(fast)
     if channels_last:
         fast = fast.to(memory_format=torch.channels_last)
     for p in fast.parameters():
         p.requires_grad_(False)
+    fast.inference_only = True
     return fast

@@ -43,6 +43,7 @@ import torch.nn.functional as F  # noqa: N812 (the PyTorch convention)
 from torch import nn
 
 from scadc.inputs.checkpoints import CheckpointError, load_checked, read_checkpoint, tensor_dict
+from scadc.inputs.fusion import InferenceForm
 from scadc.inputs.fusion import optimize_for_inference as _optimize
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -204,7 +205,7 @@ def regress_disparity(cost: torch.Tensor, maxdisp: int, size: tuple[int, int], a
     return torch.sum(prob * d, 1, keepdim=True)
 
 
-class StereoNet(nn.Module):
+class StereoNet(InferenceForm):
     """Padding (see the module doc), features of both views, the cost volume; subclasses give the 3-D part."""
 
     def __init__(self, maxdisp: int, align_corners: bool) -> None:
@@ -335,5 +336,5 @@ def load_official_checkpoint(path: str | Path, variant: str | None = None, maxdi
 
 def optimize_for_inference(model: StereoNet) -> StereoNet:
     """A new module with every BatchNorm folded into its convolution (2-D, 3-D and transposed 3-D), eval mode,
-    no gradients; ``model`` is left untouched."""
+    no gradients, inference-only (its ``train()`` raises); ``model`` is left untouched."""
     return _optimize(model)

@@ -37,6 +37,7 @@ from torch import nn
 from torchvision.models import resnet
 
 from scadc.inputs.checkpoints import CheckpointError, load_checked, read_checkpoint, tensor_dict
+from scadc.inputs.fusion import InferenceForm
 from scadc.inputs.fusion import optimize_for_inference as _optimize
 
 MODES = ("rgbd", "gd")
@@ -80,7 +81,7 @@ def resnet_layers(layers: int) -> list[nn.Sequential]:
     return [net.layer1, net.layer2, net.layer3, net.layer4]
 
 
-class DepthCompletionNet(nn.Module):
+class DepthCompletionNet(InferenceForm):
     """The official network: first layers per input, ResNet encoder, transposed-conv decoder with skips.
 
     Args:
@@ -173,6 +174,6 @@ def load_official_checkpoint(path: str | Path, map_location: str | torch.device 
 
 
 def optimize_for_inference(model: DepthCompletionNet, channels_last: bool = True) -> DepthCompletionNet:
-    """A new module with every BatchNorm folded into its convolution, eval mode, no gradients, by default with
-    ``channels_last`` weights; ``model`` is left untouched."""
+    """A new module with every BatchNorm folded into its convolution, eval mode, no gradients, inference-only (its
+    ``train()`` raises), by default with ``channels_last`` weights; ``model`` is left untouched."""
     return _optimize(model, channels_last=channels_last)
