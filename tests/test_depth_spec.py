@@ -49,7 +49,7 @@ def test_the_old_form_is_refused_with_its_new_spelling(old, new):
 
 @pytest.mark.parametrize("text, message", [
     ("", "no source name"),
-    ("psm", "unknown depth source 'psm'; valid: external, ipbasic, pick, scadc, sgbm, shuffle"),
+    ("psm", "unknown depth source 'psm'; valid: external, ipbasic, pick, psmnet, scadc, sgbm, shuffle, ssdc"),
     ("sgbm:", "an empty item"),
     ("pick:a,,b", "an empty item"),
     ("sgbm:hh", "'hh' is not KEY=VALUE (sgbm takes options only"),
@@ -73,6 +73,9 @@ def test_a_folder_name_needs_no_input(tmp_path):
     assert build_source(f"external:{nowhere / 'disp_psmnet'},kind=auto").map_kind == "disparity"
     assert source_folder(f"scadc:checkpoint={nowhere / 'last.pt'}") == "scadc"
     assert source_folder(f"scadc:official={nowhere / 'w.pth'},name=paper") == "paper"
+    assert source_folder(f"psmnet:checkpoint={nowhere / 'pretrained_model_KITTI2015.tar'},maxdisp=96") == \
+        "psmnet-maxdisp-96"
+    assert source_folder(f"ssdc:checkpoint={nowhere / 'model_best.pth.tar'},device=cuda") == "ssdc"  # asks no GPU
     assert source_folder("shuffle:scadc-xfit,seed=3") == "shuffle-scadc-xfit-seed-3"
     assert source_folder("pick:a,b") == "pick-a-b"
     assert source_folder("external", [f"dir={nowhere / 'x,y'}", "name=xy"]) == "xy"

@@ -11,6 +11,10 @@ quotes needed. A value holding ',' goes in --source-arg KEY=VALUE (repeatable, v
   scadc:checkpoint=PATH     SCADC fusion of two sources' maps (train-depth checkpoint, or official=PATH for the
                             released weights; stereo=NAME, lidar=NAME, name=FOLDER); also writes
                             depth/<name>-confidence/ (16-bit PNG, M_lidar = value / 65535)
+  psmnet:checkpoint=PATH    PSMNet stereo with its released weights (pretrained_model_KITTI2015.tar; maxdisp=192,
+                            align_corners=1, name=FOLDER, device=auto|cpu|cuda, batch=N, tf32=0|1)
+  ssdc:checkpoint=PATH      SSDC lidar completion with its released weights (model_best.pth.tar, rgbd or gd;
+                            name=FOLDER, device=auto|cpu|cuda, batch=N, tf32=0|1)
   shuffle:FOLDER            FOLDER's maps, each frame given another drive's of its split (a control; seed=N)
   pick:A,B,...              each frame's map from the first of the folders A, B, ... that holds one (cross-fitted
                             depth; name=FOLDER, default pick-A-B-...; picked.json records the folder of each frame)
@@ -18,6 +22,7 @@ quotes needed. A value holding ',' goes in --source-arg KEY=VALUE (repeatable, v
 example:
   depthseg depth --data kitti_rgbd --source sgbm --workers 2
   depthseg depth --data kitti_rgbd --source external:psmnet_out,kind=disparity --name psmnet
+  depthseg depth --data kitti_rgbd --source psmnet:checkpoint=weights/pretrained_model_KITTI2015.tar,batch=2
   depthseg depth --data kitti_dc --source sgbm --shard $SLURM_ARRAY_TASK_ID/8   # task 1..8 of a job array
   depthseg depth --data D --split fold_0/val --source scadc:checkpoint=F0/checkpoints/last.pt,name=scadc-fold0
   depthseg depth --data D --source pick:scadc-fold0,scadc-fold1,scadc --name scadc-xfit
@@ -36,7 +41,8 @@ from depthseg.depth.registry import build_source
 from depthseg.depth.source import check_folder_name
 from depthseg.parallel import check_workers
 
-HELP = "compute depth maps of a source (sgbm, ipbasic, external:DIR, scadc, shuffle:FOLDER, pick:A,B) for a dataset"
+HELP = ("compute depth maps of a source (sgbm, ipbasic, external:DIR, scadc, psmnet, ssdc, shuffle:FOLDER, pick:A,B) "
+        "for a dataset")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -49,8 +55,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "e.g. --source-arg dir=/maps/a,b")
     p.add_argument("--name", default=None,
                    help="output folder under DATA/depth/, letters, digits, '.', '_', '-': the option name=FOLDER of "
-                        "the sources that take one (external, scadc, pick; default external-<dirname>, scadc, "
-                        "pick-A-B-...)")
+                        "the sources that take one (external, scadc, pick, psmnet, ssdc; default external-<dirname>, "
+                        "scadc, pick-A-B-..., psmnet, ssdc)")
     p.add_argument("--split", default="all",
                    help="frames to process: all (default), train, val, test, or a fold's fold_<k>/train or "
                         "fold_<k>/val (match-raw --folds)")

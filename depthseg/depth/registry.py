@@ -9,6 +9,7 @@ Spec grammar (``depthseg depth --source SPEC``; ``stages.stereo`` / ``stages.lid
     VALUE := any characters but ","; a bare VALUE (no KEY) holds no "=" either
 
 e.g. ``sgbm``, ``sgbm:mode=hh,fill=background``, ``scadc:checkpoint=runs/s/last.pt,stereo=psmnet``,
+``psmnet:checkpoint=weights/pretrained_model_KITTI2015.tar,batch=2``,
 ``external:psmnet_out,kind=disparity``, ``shuffle:scadc,seed=1``, ``pick:scadc-fold0,scadc-fold1,scadc,name=xfit``.
 None of ``: , = . / _ -`` is special to bash or zsh, so a spec needs no quotes (a path with spaces or shell
 characters is quoted as any path is). Rules:
@@ -41,9 +42,11 @@ from collections.abc import Sequence
 from depthseg.depth.external import ExternalSource
 from depthseg.depth.ipbasic_source import IPBasicSource
 from depthseg.depth.picked import PickSource
+from depthseg.depth.psmnet_source import PSMNetSource
 from depthseg.depth.scadc_source import ScadcSource
 from depthseg.depth.shuffled import ShuffledSource
 from depthseg.depth.source import DepthSource, SourceSpec
+from depthseg.depth.ssdc_source import SSDCSource
 from depthseg.depth.stereo import SGBMSource
 from depthseg.errors import DepthsegError
 
@@ -64,7 +67,8 @@ def register(cls: type[DepthSource]) -> type[DepthSource]:
     return cls
 
 
-for _cls in (SGBMSource, IPBasicSource, ExternalSource, ScadcSource, ShuffledSource, PickSource):
+for _cls in (SGBMSource, IPBasicSource, ExternalSource, ScadcSource, ShuffledSource, PickSource, PSMNetSource,
+             SSDCSource):
     register(_cls)
 
 

@@ -22,7 +22,8 @@ from pathlib import Path
 
 from depthseg.completion.inputs import DEFAULT_LIDAR, DEFAULT_STEREO
 from depthseg.configs import shipped_config
-from depthseg.depth.registry import source_argv, source_folder
+from depthseg.depth.network_source import NetworkSource
+from depthseg.depth.registry import SOURCES, parse_spec, source_argv, source_folder
 from depthseg.pipeline.stages import Stage
 
 
@@ -52,9 +53,11 @@ class KittiStages:
     """The ``stages:`` section: depth sources and training configs (paths relative to the shipped configs/).
 
     Attributes:
-        stereo, lidar: depth source specs SCADC fuses (``sgbm``, ``ipbasic``, ``external:DIR,kind=disparity``...;
-            the grammar of :mod:`depthseg.depth.registry`); their folders are named from the spec alone, so
-            ``--plan`` needs none of their inputs.
+        stereo, lidar: depth source specs SCADC fuses (the grammar of :mod:`depthseg.depth.registry`): ``sgbm`` and
+            ``ipbasic`` (the default, no weights needed), or the paper's inputs with their released weights,
+            ``psmnet:checkpoint=PATH`` and ``ssdc:checkpoint=PATH`` (run with one ``depth`` process each), or
+            ``external:DIR,kind=disparity``...; their folders are named from the spec alone, so ``--plan`` needs
+            none of their inputs (no weights, no folder).
         scadc, adapnet_rgb, adapnet_depth, ssma: configs of the trainings.
         adapnet_rgb_cityscapes, adapnet_depth_cityscapes: pretraining configs (with ``paths.cityscapes``).
         seeds: training seeds of the segmenters.
@@ -92,6 +95,12 @@ def _config(name: str) -> str:
     return str(path if path.is_absolute() or path.exists() else shipped_config(name))
 
 
+def _depth_workers(spec: str, workers: str) -> str:
+    """``--workers`` of a depth stage: one process for a network source (``psmnet``, ``ssdc``: it batches frames
+    on the GPU; more processes would each load the network), ``launch.workers`` for the others."""
+    return "1" if issubclass(SOURCES[parse_spec(spec).name], NetworkSource) else workers
+
+
 def kitti_stages(cfg: KittiRunConfig) -> list[Stage]:
     p, st, workers = cfg.paths, cfg.stages, str(cfg.launch.workers)
     out = Path(p.out)
@@ -109,7 +118,7 @@ def kitti_stages(cfg: KittiRunConfig) -> list[Stage]:
     for data, tag, after in ((dc, "dc", "import-dc"), (sem, "semantics", "match-raw")):
         for spec, folder in ((st.stereo, stereo), (st.lidar, lidar)):
             stages.append(Stage(f"depth-{folder}-{tag}", ("depth", "--data", str(data), "--source", spec,
-                                                          "--workers", workers),
+                                                          "--workers", _depth_workers(spec, workers)),
                                 outputs=(data / "depth" / folder,), after=(after,), continues=True))
     scadc_run = train / "scadc"
     stages += [
