@@ -1,6 +1,7 @@
 """Forward time and peak memory of SCADC's input networks, PSMNet and SSDC, against ResNet-50 in the same run.
 
     python bench/bench_input_networks.py [--runs 3] [--threads 2] [--sizes 1216x352,414x125] [--device auto]
+                                         [--allow-loaded]
 
 At each size (WIDTHxHEIGHT; default the KITTI Depth Completion crop 1216x352 and the demo world's 414x125) five forwards
 are timed, batch 1, fp32, interleaved call by call so that load from other processes hits them alike: PSMNet
@@ -16,16 +17,15 @@ model and the first call's loading of library code do not count; ``getrusage``'s
 parent process's peak). PSMNet pads a side below 256 rows or columns to 256 (its SPP needs it), so at the demo size
 it computes a 416x256 frame.
 
-The header gives the CPU model, torch's CPU capability and the load average; when the 1-minute load is above the
-core count the timings are flagged as not fit to report (other work is sharing the cores).
+The header is every bench's machine line (``bench/_machine.py``: the CPU model, torch's CPU capability, the load
+average) with the device; on the CPU, when the 1-minute load is above the core count, it refuses to report (other
+work is sharing the cores) unless ``--allow-loaded``, which marks every line.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import resource
 import statistics
 import subprocess
@@ -38,20 +38,12 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+import _machine  # noqa: E402
+
 from depthseg.geometry.image_size import SIZE_HELP, parse_size  # noqa: E402
 from scadc.inputs import psmnet, ssdc  # noqa: E402
 
 MODELS = ("psmnet", "psmnet-fast", "ssdc", "ssdc-fast", "resnet50")
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _build(name: str, H: int, W: int, device: str):
@@ -146,6 +138,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="1216x352,414x125", help=f"input sizes, comma-separated, each {SIZE_HELP}")
     ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     ap.add_argument("--memory-of", choices=MODELS, help=argparse.SUPPRESS)  # internal: the child process
+    _machine.add_arguments(ap)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
@@ -154,14 +147,8 @@ def main() -> None:
         print(json.dumps({"peak_mib": peak_memory(args.memory_of, *sizes[0], device)}))
         return
 
-    load = os.getloadavg()
-    cores = os.cpu_count() or 1
-    print(f"CPU {cpu_model()}, {cores} cores, torch CPU capability {torch.backends.cpu.get_cpu_capability()}, "
-          f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; torch {torch.__version__}, {args.threads} "
-          f"threads, device {device}" + (f" ({torch.cuda.get_device_name()})" if device == "cuda" else ""))
-    if device == "cpu" and load[0] > cores:
-        print(f"NOTE: the 1-minute load {load[0]:.2f} is above the {cores} cores: other work shares them, so these "
-              f"timings are not fit to report (the ratios less so than the milliseconds)")
+    _machine.start(args, "bench_input_networks", timed=device == "cpu",
+                   note=f"device {device}" + (f" ({torch.cuda.get_device_name()})" if device == "cuda" else ""))
     if device == "cuda":
         torch.backends.cudnn.allow_tf32 = False  # full float32, as the official code and the depth sources run
     for H, W in sizes:
