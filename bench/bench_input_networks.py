@@ -1,6 +1,6 @@
 """Forward time and peak memory of SCADC's input networks, PSMNet and SSDC, against ResNet-50 in the same run.
 
-    python bench/bench_input_networks.py [--runs 3] [--threads 2] [--sizes 1216x352,414x125] [--device auto]
+    python bench/bench_input_networks.py [--runs 3] [--threads 2] [--sizes 1216x352,414x125] [--device auto] [--onnx]
 
 At each size (WIDTHxHEIGHT; default the KITTI Depth Completion crop 1216x352 and the demo world's 414x125) five forwards
 are timed, batch 1, fp32, interleaved call by call so that load from other processes hits them alike: PSMNet
@@ -8,6 +8,11 @@ are timed, batch 1, fp32, interleaved call by call so that load from other proce
 (eval mode) and in the inference form (``optimize_for_inference``: BatchNorm folded), and
 ``torchvision.models.resnet50`` (3 channels, the same size). Weights are random (the time does not depend on
 them). It prints each median of ``--runs`` (after one warm-up forward) and its ratio to ResNet-50.
+
+With ``--onnx`` (CPU only; needs onnx, onnxscript and onnxruntime) PSMNet and SSDC are also exported as
+``depthseg export psmnet|ssdc`` exports them (the random weights written as a released checkpoint, the graph traced
+at the first size, dynamic) and timed in onnxruntime (``intra_op_num_threads`` = ``--threads``) beside the PyTorch
+forwards, as ``psmnet-onnx`` and ``ssdc-onnx`` (no peak memory for them).
 
 Peak memory of one forward: on CUDA ``torch.cuda.max_memory_allocated`` minus the allocation before it; on the CPU
 each model runs in a fresh process and the figure is the peak resident set of its second forward minus the resident
@@ -42,6 +47,7 @@ from depthseg.geometry.image_size import SIZE_HELP, parse_size  # noqa: E402
 from scadc.inputs import psmnet, ssdc  # noqa: E402
 
 MODELS = ("psmnet", "psmnet-fast", "ssdc", "ssdc-fast", "resnet50")
+ONNX_MODELS = ("psmnet-onnx", "ssdc-onnx")
 
 
 def cpu_model() -> str:
@@ -77,6 +83,37 @@ def _build(name: str, H: int, W: int, device: str):
                              torch.zeros(()))
         x = (255 * torch.rand(1, 3, H, W, generator=g), sparse)
     return net.to(device), tuple(t.to(device) for t in x)
+
+
+def onnx_sessions(H: int, W: int, threads: int, folder: Path) -> dict[str, object]:
+    """``{"psmnet-onnx", "ssdc-onnx"}`` -> onnxruntime session of the random networks of :func:`_build`, written to
+    ``folder`` as released checkpoints and exported by ``depthseg export``'s specs, traced at ``H x W``."""
+    import onnxruntime as ort
+
+    from depthseg.cli.export import EXPORTS
+    from depthseg.export import export_onnx
+
+    torch.manual_seed(0)
+    files = {"psmnet": ({"state_dict": {"module." + k: v for k, v in
+                                        psmnet.build_psmnet("stackhourglass", 192).state_dict().items()}}, "tar"),
+             "ssdc": ({"model": ssdc.DepthCompletionNet("rgbd", 34).state_dict()}, "pth.tar")}
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    sessions = {}
+    for name, (obj, ext) in files.items():
+        checkpoint, out = folder / f"{name}.{ext}", folder / f"{name}.onnx"
+        torch.save(obj, checkpoint)
+        export_onnx(EXPORTS[name], checkpoint, out, size=(H, W), check=False)
+        sessions[f"{name}-onnx"] = ort.InferenceSession(str(out), options, providers=["CPUExecutionProvider"])
+    return sessions
+
+
+def _onnx_forward(session, name: str, H: int, W: int):
+    """(callable, its numpy inputs): one onnxruntime forward on the inputs :func:`_build` gives the PyTorch model."""
+    _, x = _build(name.replace("-onnx", "-fast"), H, W, "cpu")
+    names = [i.name for i in session.get_inputs()]
+    feed = {n: t.numpy() for n, t in zip(names, x)}
+    return (lambda *_: session.run(None, feed)), ()
 
 
 def _sync(device: str) -> None:
@@ -145,6 +182,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     ap.add_argument("--sizes", default="1216x352,414x125", help=f"input sizes, comma-separated, each {SIZE_HELP}")
     ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    ap.add_argument("--onnx", action="store_true", help="also time the ONNX exports in onnxruntime (CPU)")
     ap.add_argument("--memory-of", choices=MODELS, help=argparse.SUPPRESS)  # internal: the child process
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -164,9 +202,19 @@ def main() -> None:
               f"timings are not fit to report (the ratios less so than the milliseconds)")
     if device == "cuda":
         torch.backends.cudnn.allow_tf32 = False  # full float32, as the official code and the depth sources run
+    if args.onnx and device != "cpu":
+        ap.error("--onnx times onnxruntime on the CPU: use --device cpu")
+    sessions = {}
+    if args.onnx:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            sessions = onnx_sessions(*sizes[0], args.threads, Path(tmp))  # dynamic: one export for every size
+    timed = MODELS + tuple(sessions)
     for H, W in sizes:
         nets = {name: _build(name, H, W, device) for name in MODELS}
-        times: dict[str, list[float]] = {name: [] for name in MODELS}
+        nets.update({name: _onnx_forward(session, name, H, W) for name, session in sessions.items()})
+        times: dict[str, list[float]] = {name: [] for name in timed}
         with torch.inference_mode():
             for net, x in nets.values():  # warm-up
                 net(*x)
@@ -181,7 +229,7 @@ def main() -> None:
         del nets
         med = {name: statistics.median(v) for name, v in times.items()}
         print(f"forward {W}x{H}, batch 1, fp32, median of {args.runs}:")
-        for name in MODELS:
+        for name in timed:
             print(f"  {name:12s} {1000 * med[name]:9.1f} ms   {med[name] / med['resnet50']:6.2f}x ResNet-50")
         how = ("torch.cuda.max_memory_allocated" if device == "cuda"
                else "a fresh process's second forward, peak RSS minus RSS before")

@@ -11,6 +11,7 @@ This module imports torch only when a function runs, so that the command line st
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import warnings
 from collections.abc import Callable
@@ -38,6 +39,11 @@ class ExportSpec:
         input_names, output_names: ONNX names. description: one line for the user (model and size).
         trace_multiple: the traced height and width must be multiples of this (the exported graph takes any size;
             torch.export fails to keep the padding of a segmenter dynamic when traced at another size).
+        example: ``example(batch, height, width, generator)`` -> plausible inputs of the model (one tensor per
+            input) for the trace and the check; None: standard normal ``[B, C, H, W]`` tensors.
+        size_oblivious: trace with torch's ``backed_size_oblivious`` (no dynamic size is taken to be 1), for a
+            network whose inner sizes are 1 at some input sizes and more at others (PSMNet's 64x64 pooling):
+            torch.export would otherwise specialise the graph to the traced case.
     """
 
     module: nn.Module
@@ -46,6 +52,8 @@ class ExportSpec:
     output_names: tuple[str, ...]
     description: str
     trace_multiple: int = 1
+    example: Callable[[int, int, int, torch.Generator], tuple[torch.Tensor, ...]] | None = None
+    size_oblivious: bool = False
 
 
 #: a model family's spec of a checkpoint: ``spec(checkpoint path) -> ExportSpec``; raises DepthsegError (naming the
@@ -116,6 +124,8 @@ def _example(spec: ExportSpec, batch: int, h: int, w: int, seed: int) -> tuple[t
     import torch
 
     g = torch.Generator().manual_seed(seed)
+    if spec.example is not None:
+        return tuple(spec.example(batch, h, w, g))
     return tuple(torch.randn(batch, c, h, w, generator=g) for c in spec.input_channels)
 
 
@@ -130,7 +140,10 @@ def _to_onnx(spec: ExportSpec, size: tuple[int, int], opset: int | None) -> byte
                             "pip install 'depthseg[onnx]'") from None
     dims = {0: torch.export.Dim("batch", min=1, max=1024), 2: torch.export.Dim("height", min=16, max=8192),
             3: torch.export.Dim("width", min=16, max=8192)}
-    with warnings.catch_warnings(), torch.no_grad():
+    from torch.fx.experimental import _config as shape_config
+
+    oblivious = shape_config.patch(backed_size_oblivious=True) if spec.size_oblivious else contextlib.nullcontext()
+    with warnings.catch_warnings(), torch.no_grad(), oblivious:
         warnings.filterwarnings("ignore", message=".*axis name.*will not be used.*")
         program = torch.onnx.export(
             spec.module, _example(spec, 2, *size, seed=0), input_names=list(spec.input_names),

@@ -13,6 +13,7 @@ from scadc.inputs.psmnet import (
     normalize,
     optimize_for_inference,
     padding,
+    resize_linear,
 )
 
 from .input_network_fixtures import PSMNET_REFS, need, psmnet_checkpoint, save_psmnet_checkpoint
@@ -95,6 +96,18 @@ def test_any_size_gives_the_disparity_at_the_input_size():
     assert out.shape == (1, 1, 40, 70) and padded.shape == (1, 1, 256, 256) and torch.isfinite(out).all()
     assert 0 <= float(out.min()) and float(out.max()) <= 15
     assert torch.equal(out, padded[..., top:, :70])  # the crop of the padded pair's output
+
+
+@pytest.mark.parametrize("align", [True, False])
+@pytest.mark.parametrize("shape, size", [((2, 1, 48, 16, 20), (192, 64, 80)), ((1, 2, 1, 3), (5, 9)),
+                                         ((1, 2, 9, 13), (4, 5)), ((1, 3, 4, 6), (1, 3))])
+def test_the_exported_upsampling_is_interpolate(align, shape, size):
+    """What torch.export traces instead of F.interpolate (onnxruntime's Resize rounds the coordinates otherwise):
+    the same numbers, up and down, a single row included."""
+    x = 10 * torch.randn(*shape, generator=torch.Generator().manual_seed(len(size)))
+    mode = {2: "bilinear", 3: "trilinear"}[len(size)]
+    ref = torch.nn.functional.interpolate(x, size=size, mode=mode, align_corners=align)
+    assert _rel(resize_linear(x, size, align), ref) < 1e-6
 
 
 def test_inference_form_is_a_new_module_with_the_same_outputs():

@@ -1,17 +1,22 @@
 """Export a trained model to ONNX (dynamic batch, height and width), checked against PyTorch with onnxruntime.
 
 The checkpoint is a training checkpoint: ``train-seg``'s for ``adapnet`` and ``ssma``, ``train-depth``'s for
-``scadc``; the model is rebuilt from its config by the model's own loader, its weights loaded strictly. With
+``scadc``; the model is rebuilt from its config by the model's own loader, its weights loaded strictly. For
+``psmnet`` and ``ssdc`` it is the released file (PSMNet's ``pretrained_model_KITTI2015.tar``, SSDC's
+``model_best.pth.tar``), read by the loader of the ``psmnet`` and ``ssdc`` depth sources. With
 onnxruntime installed the ONNX model is run beside PyTorch at the export size and at an odd size, and the file is
 written only if they agree; without it the file is written and the command says it was not checked. The inputs
 are what the network sees: adapnet and ssma take the normalised image ``rgb`` and/or the encoded ``depth``
 [B,C,H,W] (as the checkpoint's config encodes it) and give ``out`` logits [B,19,H,W]; scadc takes ``stereo``,
-``lidar``, ``sparse`` [B,1,H,W] metres and gives ``depth`` and ``confidence``. ONNX packages:
-``pip install 'depthseg[onnx]'``.
+``lidar``, ``sparse`` [B,1,H,W] metres and gives ``depth`` and ``confidence``; psmnet takes ``left`` and
+``right`` [B,3,H,W] normalised as the official code (/255, ImageNet mean and std) and gives ``disparity``
+[B,1,H,W] pixels (maxdisp 192, align_corners True: the KITTI releases); ssdc takes ``rgb`` [B,3,H,W] 0..255 and
+``sparse`` [B,1,H,W] metres and gives ``depth`` [B,1,H,W] metres. ONNX packages: ``pip install 'depthseg[onnx]'``.
 
 examples:
   depthseg export ssma --checkpoint runs/demo/train/ssma_scadc/checkpoints/best.pt --out ssma.onnx
   depthseg export adapnet --checkpoint runs/rgb/checkpoints/last.pt --out rgb.onnx --size 768x384
+  depthseg export psmnet --checkpoint weights/pretrained_model_KITTI2015.tar --out psmnet.onnx --size 1242x375
 """
 
 from __future__ import annotations
@@ -22,7 +27,8 @@ from pathlib import Path
 from depthseg.export import DEFAULT_SIZE, ExportSpec, SpecFunction
 from depthseg.geometry.image_size import SIZE_HELP, ImageSize, parse_size
 
-HELP = "export a trained model (ssma, adapnet, scadc) to ONNX, checked with onnxruntime"
+HELP = ("export a trained model (ssma, adapnet, scadc) or a released input network (psmnet, ssdc) to ONNX, "
+        "checked with onnxruntime")
 
 
 # each family's spec imports torch: only when the command runs
@@ -44,14 +50,28 @@ def _scadc(checkpoint: Path) -> ExportSpec:
     return scadc_spec(checkpoint)
 
 
+def _psmnet(checkpoint: Path) -> ExportSpec:
+    from depthseg.depth.network_export import psmnet_spec
+
+    return psmnet_spec(checkpoint)
+
+
+def _ssdc(checkpoint: Path) -> ExportSpec:
+    from depthseg.depth.network_export import ssdc_spec
+
+    return ssdc_spec(checkpoint)
+
+
 #: the registry of exportable models: name -> spec of a checkpoint (``depthseg.segmentation.export``,
-#: ``depthseg.completion.export``).
-EXPORTS: dict[str, SpecFunction] = {"ssma": _ssma, "adapnet": _adapnet, "scadc": _scadc}
+#: ``depthseg.completion.export``, ``depthseg.depth.network_export``).
+EXPORTS: dict[str, SpecFunction] = {"ssma": _ssma, "adapnet": _adapnet, "scadc": _scadc, "psmnet": _psmnet,
+                                    "ssdc": _ssdc}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", choices=list(EXPORTS), help="which model the checkpoint holds")
-    p.add_argument("--checkpoint", required=True, help="training checkpoint (.pt)")
+    p.add_argument("--checkpoint", required=True,
+                   help="training checkpoint (.pt); for psmnet and ssdc the released file")
     p.add_argument("--out", required=True, help="ONNX file to write")
     p.add_argument("--size", default=str(ImageSize(width=DEFAULT_SIZE[1], height=DEFAULT_SIZE[0])), metavar="WxH",
                    help=f"size of the example input traced and checked, {SIZE_HELP} (default %(default)s; the "

@@ -32,6 +32,10 @@ Deliberate choices beyond the official code:
   (issue #61), except for the 2021 SceneFlow model trained with torch 1.8.1 (``False``, issue #224). Default
   ``True``; the two differ by about 10 px on average.
 * ``forward`` is the official eval-mode forward in both modes (the training-mode three-output form is not built).
+* **Export.** ``forward`` traces with dynamic batch, H and W (``torch.export``, ONNX): the padding is computed with
+  ``torch.sym_max`` and applied without a branch on its amounts, the two views' features are split by the batch
+  size, the cost volume is built by stacking padded slices (:func:`cost_volume`), and the final upsampling is
+  :func:`resize_linear` while exporting (eager, ``F.interpolate`` as the official code).
 """
 
 from __future__ import annotations
@@ -65,9 +69,12 @@ def normalize(rgb: torch.Tensor) -> torch.Tensor:
 
 
 def padding(height: int, width: int) -> tuple[int, int]:
-    """``(top_pad, right_pad)``: to the next multiple of 16 as ``submission.py``, and to at least 256."""
+    """``(top_pad, right_pad)``: to the next multiple of 16 as ``submission.py``, and to at least 256.
+
+    Written as ``16 * ceil(max(n, 256) / 16) - n`` (the same number, 256 being a multiple of 16) with
+    ``torch.sym_max``, so that torch.export keeps a symbolic size symbolic (ONNX export with dynamic H and W)."""
     def pad(n: int) -> int:
-        return max(-(-n // MULTIPLE) * MULTIPLE, MIN_SIDE) - n
+        return MULTIPLE * ((torch.sym_max(n, MIN_SIDE) + MULTIPLE - 1) // MULTIPLE) - n
     return pad(height), pad(width)
 
 
@@ -187,19 +194,46 @@ def _residual3d() -> nn.Sequential:
 
 def cost_volume(left: torch.Tensor, right: torch.Tensor, disparities: int) -> torch.Tensor:
     """Concatenation volume ``[B, 2C, D, h, w]``: left features, then right features shifted by ``d``; both are 0
-    where ``x < d``, as the official code builds it."""
-    B, C, h, w = left.shape
-    cost = left.new_zeros(B, 2 * C, disparities, h, w)
-    for d in range(disparities):
-        cost[:, :C, d, :, d:] = left[..., d:]
-        cost[:, C:, d, :, d:] = right[..., : w - d]
-    return cost
+    where ``x < d``, as the official code builds it.
+
+    The official code writes each slice into a zero volume; here each slice is padded and the slices stacked (the
+    same numbers, about the same peak memory), which torch.export traces 5x faster and onnxruntime runs 2x faster
+    than 2 x D in-place slice writes."""
+    w = left.shape[-1]
+    return torch.stack([torch.cat((F.pad(left[..., d:], (d, 0)), F.pad(right[..., : w - d], (d, 0))), 1)
+                        for d in range(disparities)], 2)
+
+
+def resize_linear(x: torch.Tensor, size: tuple[int, ...], align_corners: bool) -> torch.Tensor:
+    """``F.interpolate(x, size, mode="linear" | "bilinear" | "trilinear", align_corners=...)`` written out: one
+    dimension after the other (last first), each output the blend of its two source neighbours, with PyTorch's
+    source coordinates (``dst * (n - 1) / (m - 1)``; without align_corners ``(dst + 0.5) * n / m - 0.5``, from 0).
+
+    The same numbers to float32 rounding (2e-7 of the largest value); used where torch.export traces the network,
+    because onnxruntime's ``Resize`` computes the source coordinates otherwise, which at the full KITTI frame put
+    its PSMNet disparity 1.5e-4 of the largest disparity away (0.03 px), beyond the export's 1e-4 check."""
+    for k, m in enumerate(reversed(size), 1):
+        n = x.shape[-k]
+        dst = torch.arange(m, dtype=x.dtype, device=x.device)
+        if align_corners:
+            src = dst * ((n - 1) / torch.sym_max(m - 1, 1))  # one output: the first source
+        else:
+            src = ((dst + 0.5) * (n / m) - 0.5).clamp(min=0)
+        i0 = src.long().clamp(max=n - 1)
+        weight = (src - i0).view(-1, *([1] * (k - 1)))
+        a, b = x.index_select(-k, i0), x.index_select(-k, (i0 + 1).clamp(max=n - 1))
+        x = a + (b - a) * weight
+    return x
 
 
 def regress_disparity(cost: torch.Tensor, maxdisp: int, size: tuple[int, int], align_corners: bool) -> torch.Tensor:
     """``[B,1,D/4,h,w]`` matching scores -> ``[B,1,H,W]`` disparity: trilinear upsampling to ``[maxdisp, H, W]``,
-    softmax over disparities (of the scores as they are: ``softmax(+c)``) and its expectation."""
-    cost = F.interpolate(cost, size=(maxdisp, *size), mode="trilinear", align_corners=align_corners).squeeze(1)
+    softmax over disparities (of the scores as they are: ``softmax(+c)``) and its expectation. Exported (torch.export,
+    ONNX), the upsampling is :func:`resize_linear`, which onnxruntime computes as PyTorch does."""
+    if torch.compiler.is_exporting():
+        cost = resize_linear(cost, (maxdisp, *size), align_corners).squeeze(1)
+    else:
+        cost = F.interpolate(cost, size=(maxdisp, *size), mode="trilinear", align_corners=align_corners).squeeze(1)
     prob = F.softmax(cost, dim=1)
     d = torch.arange(maxdisp, dtype=prob.dtype, device=prob.device).view(1, maxdisp, 1, 1)
     return torch.sum(prob * d, 1, keepdim=True)
@@ -224,12 +258,14 @@ class StereoNet(InferenceForm):
         if left.shape != right.shape or left.dim() != 4 or left.shape[1] != 3:
             raise ValueError(f"PSMNet: left {tuple(left.shape)} and right {tuple(right.shape)} must both be "
                              f"[B,3,H,W]")
-        H, W = left.shape[-2:]
+        B, _, H, W = left.shape
         top, right_pad = padding(H, W)
-        if top or right_pad:
+        # traced (symbolic sizes) always padded, without a branch on the amounts, so that torch.export keeps the
+        # batch, H and W dynamic; eager, an aligned input is not copied
+        if not (isinstance(top, int) and isinstance(right_pad, int)) or top or right_pad:
             left, right = (F.pad(x, (0, right_pad, top, 0)) for x in (left, right))
         features = self.feature_extraction(torch.cat((left, right), 0))  # one pass for both views
-        ref, target = features.chunk(2, 0)
+        ref, target = features[:B], features[B:]
         disp = self.disparity(cost_volume(ref, target, self.maxdisp // 4), left.shape[-2:])
         return disp[..., top:, : disp.shape[-1] - right_pad]
 

@@ -24,7 +24,8 @@ without its stem, at full resolution on the 64-channel first layer; the model's 
 
 Deliberate choice beyond the official code: the official network needs H and W to be multiples of 16 (its
 loader crops 1216x352); other sizes are padded with zeros (black image, no lidar) on the top and right up to the
-next multiple of 16 and cropped off the output, as PSMNet's ``submission.py`` pads.
+next multiple of 16 and cropped off the output, as PSMNet's ``submission.py`` pads (always, while torch.export
+traces it, so that the exported graph keeps H and W dynamic).
 """
 
 from __future__ import annotations
@@ -112,8 +113,10 @@ class DepthCompletionNet(InferenceForm):
             raise ValueError(f"SSDC: rgb {tuple(rgb.shape)} must be [B,3,H,W] and sparse {tuple(sparse.shape)} "
                              f"[B,1,H,W] of the same size")
         H, W = rgb.shape[-2:]
-        top, right = (-(-n // MULTIPLE) * MULTIPLE - n for n in (H, W))
-        if top or right:
+        top, right = ((-n) % MULTIPLE for n in (H, W))
+        # traced (symbolic sizes) always padded, without a branch on the amounts, so that torch.export keeps H and
+        # W dynamic; eager, an aligned input is not copied
+        if not (isinstance(top, int) and isinstance(right, int)) or top or right:
             rgb, sparse = (F.pad(x, (0, right, top, 0)) for x in (rgb, sparse))
         image = rgb if self.mode == "rgbd" else grey(rgb)
         conv1 = torch.cat((self.conv1_d(sparse), self.conv1_img(image)), 1)  # depth first
