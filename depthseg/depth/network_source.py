@@ -20,7 +20,6 @@ is resolved and the checkpoint read in :meth:`NetworkSource.bind`, before any ou
 from __future__ import annotations
 
 import contextlib
-import hashlib
 from abc import abstractmethod
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -37,15 +36,6 @@ DEVICES = ("auto", "cpu", "cuda")
 CUDA_BATCH = 4
 
 P = TypeVar("P", bound="NetworkParams")
-
-
-def sha256(path: Path) -> str:
-    """Hex SHA-256 of a file (read in 1 MiB blocks)."""
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -188,7 +178,9 @@ class NetworkSource(DepthSource):
             except ValueError as e:  # the model packages' CheckpointError: one line naming the file and the key
                 raise DepthsegError(str(e)) from None
             if self._sha is None:
-                self._sha = sha256(self.checkpoint)
+                from depthseg.engine.checkpoint import file_sha256  # imports torch: only with the weights
+
+                self._sha = file_sha256(self.checkpoint)
         return self._net
 
     def bind(self, layout: Any) -> None:

@@ -30,7 +30,6 @@ Besides ``depth/<name>/<id>.png`` the source writes the lidar confidence M_lidar
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -61,14 +60,6 @@ def encode_confidence(confidence: np.ndarray) -> np.ndarray:
 def decode_confidence(values: np.ndarray) -> np.ndarray:
     """uint16 PNG values -> ``[H, W] float32`` M_lidar."""
     return (values.astype(np.float32) / np.float32(CONFIDENCE_SCALE)).astype(np.float32)
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _load(kind: str, path: Path):
@@ -141,6 +132,8 @@ class ScadcSource(DepthSource):
             DepthsegError: the weights file is missing or not SCADC weights of its kind.
         """
         if self._settings is None:
+            from depthseg.engine.checkpoint import file_sha256  # imports torch: only with the weights
+
             net, config = _load(self.weights_kind, Path(self.weights))
             data = (config or {}).get("data", {})
             model = (config or {}).get("model", {})
@@ -150,7 +143,7 @@ class ScadcSource(DepthSource):
                 resize=tuple(int(v) for v in data.get("resize", (0, 0))),
                 max_input_depth=float(data.get("max_input_depth", 0.0)),
                 residual=bool(model.get("residual_heads", False)), fill_holes=bool(model.get("fill_holes", False)),
-                sha256=_sha256(Path(self.weights)))
+                sha256=file_sha256(Path(self.weights)))
             self._net = net
         return self._settings
 
