@@ -98,3 +98,17 @@ def ssdc_checkpoint(path: Path, mode: str = "rgbd") -> Path:
         torch.manual_seed(0)
         state = DepthCompletionNet(mode).state_dict()
     return save_ssdc_checkpoint(path, state, mode)
+
+
+def assert_one_line_checkpoint_error(load, path, *needles) -> str:
+    """``load(path)`` raises a :class:`scadc.inputs.checkpoints.CheckpointError` of one line that names ``path`` and
+    holds every needle; returns its message."""
+    from scadc.inputs.checkpoints import CheckpointError
+
+    with pytest.raises(CheckpointError) as e:
+        load(path)
+    msg = str(e.value)
+    assert "\n" not in msg and str(path) in msg, msg
+    for n in needles:
+        assert n in msg, msg
+    return msg

@@ -6,7 +6,6 @@ from __future__ import annotations
 import pytest
 import torch
 
-from scadc.inputs.checkpoints import CheckpointError
 from scadc.inputs.psmnet import (
     build_psmnet,
     load_official_checkpoint,
@@ -16,7 +15,13 @@ from scadc.inputs.psmnet import (
     resize_linear,
 )
 
-from .input_network_fixtures import PSMNET_REFS, need, psmnet_checkpoint, save_psmnet_checkpoint
+from .input_network_fixtures import (
+    PSMNET_REFS,
+    assert_one_line_checkpoint_error,
+    need,
+    psmnet_checkpoint,
+    save_psmnet_checkpoint,
+)
 
 CASE = "kitti46_crop256x320"
 
@@ -155,13 +160,7 @@ def test_checkpoints_without_num_batches_tracked_load(tmp_path, basic_state):
 
 
 def _one_line_error(path, *needles):
-    with pytest.raises(CheckpointError) as e:
-        load_official_checkpoint(path)
-    msg = str(e.value)
-    assert "\n" not in msg and str(path) in msg, msg
-    for n in needles:
-        assert n in msg, msg
-    return msg
+    return assert_one_line_checkpoint_error(load_official_checkpoint, path, *needles)
 
 
 def test_missing_extra_and_misshaped_keys_are_named(tmp_path, basic_state):

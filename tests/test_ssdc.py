@@ -9,10 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from scadc.inputs.checkpoints import CheckpointError
 from scadc.inputs.ssdc import DepthCompletionNet, grey, load_official_checkpoint, optimize_for_inference
 
-from .input_network_fixtures import SSDC_REFS, need, save_ssdc_checkpoint, ssdc_checkpoint
+from .input_network_fixtures import (
+    SSDC_REFS,
+    assert_one_line_checkpoint_error,
+    need,
+    save_ssdc_checkpoint,
+    ssdc_checkpoint,
+)
 
 
 def _rel(out: torch.Tensor, ref: torch.Tensor) -> float:
@@ -115,12 +120,7 @@ def test_inference_form_is_a_new_module_with_the_same_outputs(gd_state):
 # ---- one-line errors naming the file and the key ---------------------------------------------------------------
 
 def _one_line_error(path, *needles):
-    with pytest.raises(CheckpointError) as e:
-        load_official_checkpoint(path)
-    msg = str(e.value)
-    assert "\n" not in msg and str(path) in msg, msg
-    for n in needles:
-        assert n in msg, msg
+    return assert_one_line_checkpoint_error(load_official_checkpoint, path, *needles)
 
 
 def test_missing_extra_and_misshaped_keys_are_named(tmp_path, gd_state):
