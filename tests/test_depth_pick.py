@@ -78,6 +78,13 @@ def test_a_frame_no_folder_holds_is_a_one_line_error(layout, capsys):
     assert "depth/nope: folder not found, needed by source 'pick-a-nope'" in capsys.readouterr().err
 
 
+def test_a_picked_map_of_another_size_is_a_one_line_error(layout, capsys):
+    write_depth_png(layout.depth("b", IDS[2]), np.ones((5, 8), np.float32))
+    assert main(["depth", "--data", str(layout.root), "--source", "pick:a,b,full"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{layout.depth('b', IDS[2])}: size 8x5 differs from frame {IDS[2]}'s " in err
+
+
 def test_names_and_refusals(layout, capsys):
     assert build_source("pick:a,b,full,name=xfit").name == "xfit"
     assert build_source("pick:a, b").folders == ("a", "b")

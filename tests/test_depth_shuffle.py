@@ -70,3 +70,12 @@ def test_shuffle_refuses_a_split_of_one_drive(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "val.txt: split 'val' holds frames of one drive only (2011_09_26_drive_0003_sync)" in err
     assert not (root / "depth" / "shuffle-sgbm").exists()
+
+
+def test_shuffle_refuses_a_partner_map_of_another_size_in_one_line(shuffled_layout, capsys):
+    layout = shuffled_layout
+    partner = partner_frames(layout, seed=0)["000000_10"]
+    write_depth_png(layout.depth("sgbm", partner), np.ones((5, 8), np.float32))
+    assert main(["depth", "--data", str(layout.root), "--source", "shuffle:sgbm"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{layout.depth('sgbm', partner)}: size 8x5 differs from frame " in err, err

@@ -92,9 +92,7 @@ class ExternalSource(DepthSource):
             raw = read_disparity_png(path)
         else:
             raw = read_depth_png(path)
-        if raw.shape != frame.shape:
-            raise DepthsegError(f"{path}: size {raw.shape[1]}x{raw.shape[0]} differs from frame "
-                                f"{frame.frame_id}'s {frame.image_size[0]}x{frame.image_size[1]}")
+        frame.check_map(path, raw)
         if self.map_kind == "disparity":
             return disparity_to_depth(raw, frame.focal, frame.baseline)
         return raw

@@ -50,6 +50,13 @@ class Frame:
         """``(H, W)`` of every map of the frame."""
         return self.image_size[1], self.image_size[0]
 
+    def check_map(self, path: Path, depth: np.ndarray) -> np.ndarray:
+        """``depth`` (read from ``path``) if it has the frame's size; otherwise a one-line error naming the file."""
+        if depth.shape != self.shape:
+            raise DepthsegError(f"{path}: size {depth.shape[1]}x{depth.shape[0]} differs from frame "
+                                f"{self.frame_id}'s {self.image_size[0]}x{self.image_size[1]}")
+        return depth
+
 
 def _check_size(path: Path, array: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     if (array.shape[1], array.shape[0]) != size:

@@ -172,9 +172,7 @@ class PickSource(DepthSource):
                                 f"{', '.join(self.folders)} (source {self.name!r})")
         path = self._layout().depth(folder, frame.frame_id)
         depth = read_depth_png(path)
-        if depth.shape != frame.shape:
-            raise DepthsegError(f"{path}: size {depth.shape[1]}x{depth.shape[0]} differs from frame "
-                                f"{frame.frame_id}'s {frame.image_size[0]}x{frame.image_size[1]}")
+        frame.check_map(path, depth)
         self._last = (frame.frame_id, folder)
         return depth
 

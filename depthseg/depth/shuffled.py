@@ -116,9 +116,7 @@ class ShuffledSource(DepthSource):
                                 f"partner frame")
         path = DatasetLayout(self.root).depth(self.folder, partner)
         depth = read_depth_png(path)
-        if depth.shape != frame.shape:
-            raise DepthsegError(f"{path}: size {depth.shape[1]}x{depth.shape[0]} differs from frame "
-                                f"{frame.frame_id}'s {frame.image_size[0]}x{frame.image_size[1]}")
+        frame.check_map(path, depth)
         return depth
 
     def config(self) -> dict[str, Any]:
