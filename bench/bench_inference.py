@@ -84,8 +84,10 @@ def median_ms(fn, runs: int) -> float:
 
 
 def make_world(root: Path, size: ImageSize, frames: int) -> DatasetLayout:
+    """A one-drive synthetic world of ``frames`` semantics frames, matched into a dataset."""
     world = root / "world"
-    for argv in (["synth", "--out", str(world), "--drives", "1", "--frames-per-drive", str(frames), "--size",
+    # a drive of n raw frames publishes n - 1 (each semantics frame's "_11" image is the next raw frame)
+    for argv in (["synth", "--out", str(world), "--drives", "1", "--frames-per-drive", str(frames + 1), "--size",
                   str(size), "--semantics-every", "1", "--seed", "0"],
                  ["match-raw", "--semantics", f"{world}/data_semantics", "--raw", f"{world}/raw", "--mapping",
                   f"{world}/devkit/mapping/train_mapping.txt", "--out", str(root / "rgbd")]):
@@ -151,7 +153,7 @@ class OnnxModels:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--size", default="1242x375", help=f"the frames' size, {SIZE_HELP} (default)")
-    p.add_argument("--frames", type=int, default=4, help="frames of the world's drive (default 4)")
+    p.add_argument("--frames", type=int, default=4, help="frames timed a pass (default 4)")
     p.add_argument("--runs", type=int, default=3, help="timed passes over the frames, after one warm-up pass")
     p.add_argument("--threads", type=int, default=2, help="torch, OpenCV and ONNX Runtime threads (default 2)")
     p.add_argument("--backbone", default="", help="replace SSMA's ResNet-50 (e.g. resnet18 for a quick run)")
