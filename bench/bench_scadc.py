@@ -10,6 +10,11 @@ fast <= 2.0x; the official code takes about 3.5x). On a machine shared with othe
 the milliseconds. Then each model's peak memory of one forward is measured in a fresh process (peak resident set
 size minus the resident size just before the forward). The two SCADC forms are checked to agree first.
 
+Each model's floating-point operations a forward are counted (``torch.utils.flop_counter.FlopCounterMode``:
+convolutions, transposed ones included, and matrix products; 2 per multiply-add) and its time is also given as
+GFLOP/s: the ratio of the FLOPs is the time ratio a form would have at ResNet-50's own FLOP rate, the floor that
+faster kernels, not fewer operations, would have to beat.
+
 Each model's minor page faults and system CPU seconds a forward are printed too: glibc hands every buffer above
 32 MB (SCADC's full-resolution activations: 55 MB at 32 channels, 110 MB at 64) straight from the kernel and gives
 it back when freed, so each such buffer is faulted in anew at every forward; ResNet-50's activations are smaller.
@@ -63,6 +68,15 @@ def _build(name: str, H: int, W: int):
     if name == "fast":
         net = net.optimize_for_inference()
     return net, _inputs(H, W)
+
+
+def gflops(net, x: tuple[torch.Tensor, ...]) -> float:
+    """Floating-point operations of one forward, in GFLOP (FlopCounterMode: 2 per multiply-add)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
+        net(*x)
+    return counter.get_total_flops() / 1e9
 
 
 def _rss_mib() -> float:
@@ -121,9 +135,11 @@ def main() -> None:
     print(f"SCADC vs ResNet-50 forward, {W}x{H}, batch 1, fp32, {args.threads} threads, median of {args.runs}, "
           f"torch {torch.__version__}")
     print(f"fast form agrees with the official form: max relative difference {err:.1e}")
+    flops = {name: gflops(net, x) for name, (net, x) in nets.items()}
     for name in MODELS:
         ratio = med[name] / med["resnet50"]
-        print(f"  {name:9s} {1000 * med[name]:8.0f} ms   {ratio:4.2f}x ResNet-50")
+        print(f"  {name:9s} {1000 * med[name]:8.0f} ms   {ratio:4.2f}x ResNet-50   {flops[name]:6.1f} GFLOP "
+              f"({flops[name] / flops['resnet50']:4.2f}x ResNet-50's)   {flops[name] / med[name]:5.1f} GFLOP/s")
     memory = "glibc keeping freed memory (--keep-memory)" if os.environ.get("MALLOC_MMAP_MAX_") == "0" else \
         "glibc's defaults"
     print(f"page faults a forward, {memory} (median):")
