@@ -20,6 +20,7 @@ import numpy as np
 from depthseg.errors import DepthsegError
 from depthseg.report.bootstrap import METRICS, pair_runs, paired_difference, verdict
 from depthseg.report.evaluations import ModelGroup, class_lists, stats
+from depthseg.segmentation.evaluate import SegEvaluation
 from depthseg.segmentation.metrics import fixed_list_scores, gt_classes
 
 KIND = "depthseg compare"
@@ -43,7 +44,7 @@ IOU_REGIONS = ("all", "upper", "lower")
 TOP_GAINS, TOP_LOSSES = 5, 3
 
 
-def score_of(metrics: dict, key: str) -> float | None:
+def score_of(metrics: SegEvaluation, key: str) -> float | None:
     """A summary score (a key of :data:`SCORES`) of one metrics.json."""
     region, inner, _ = SCORES[key]
     scores = metrics if region is None else (metrics.get("regions") or {}).get(region)
@@ -55,7 +56,7 @@ def score_of(metrics: dict, key: str) -> float | None:
     return scores.get(inner)
 
 
-def class_iou_of(metrics: dict, region: str, name: str) -> float | None:
+def class_iou_of(metrics: SegEvaluation, region: str, name: str) -> float | None:
     scores = metrics if region == "all" else (metrics.get("regions") or {}).get(region)
     return None if scores is None else scores["iou"].get(name)
 
@@ -72,7 +73,7 @@ def parse_pair(text: str) -> tuple[str, str]:
     return a, b
 
 
-def _stray(metrics: dict, classes: Sequence[int], class_names: Sequence[str]) -> list[str]:
+def _stray(metrics: SegEvaluation, classes: Sequence[int], class_names: Sequence[str]) -> list[str]:
     return fixed_list_scores(metrics["confusion"], classes, class_names)["stray"]
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from depthseg.errors import DepthsegError
-from depthseg.segmentation.evaluate import KIND, MARKER
+from depthseg.segmentation.evaluate import KIND, MARKER, SegEvaluation
 from depthseg.segmentation.metrics import REGION_NAMES, gt_classes
 
 NAME_RE = re.compile(r"^(?P<model>[A-Za-z0-9_.+-]+)(@(?P<seed>[A-Za-z0-9_.-]+))?$")
@@ -31,7 +31,7 @@ class Evaluation:
     model: str         # the group, e.g. "ssma_scadc"
     seed: str | None
     folder: Path
-    metrics: dict      # metrics.json
+    metrics: SegEvaluation  # metrics.json
 
 
 @dataclass(frozen=True)
@@ -78,7 +78,7 @@ def load_evaluation(text: str) -> Evaluation:
     return Evaluation(name, model, seed, folder, metrics)
 
 
-def class_lists(metrics: dict) -> dict[str, list[int] | None]:
+def class_lists(metrics: SegEvaluation) -> dict[str, list[int] | None]:
     """The fixed class lists of one metrics.json, ``{"all", "upper", "lower": [train ids] | None}`` (None: no
     regions): its ``classes`` or, in evaluations written before they were recorded, the classes with ground-truth
     pixels in its confusion matrices."""

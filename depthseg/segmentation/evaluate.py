@@ -37,6 +37,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -48,12 +49,40 @@ from depthseg.io.atomic import atomic_write_png
 from depthseg.io.depth_png import read_depth_png
 from depthseg.io.images import read_png_unchanged
 from depthseg.io.labels import IGNORE_INDEX, NUM_CLASSES, TRAIN_CLASS_NAMES, colorize_train_ids
-from depthseg.segmentation.metrics import REGION_NAMES, SegMetrics
+from depthseg.segmentation.metrics import REGION_NAMES, SegMetrics, Summary
 
 KIND = "depthseg evaluate-seg"
 VERSION = 1
 MARKER = "metrics.json"  # every evaluation folder holds it: the only kind of folder --overwrite replaces
 PRED_DIR, PRED_COLOR_DIR = "pred", "pred_color"
+
+
+class EvaluationResult(Summary):
+    """:func:`evaluate_predictions`' result: the scores, each drive's confusion matrices (``{group: {"all",
+    "upper", "lower": [[int]]}}``) and the frame ids in order."""
+
+    per_drive: dict[str, dict[str, list[list[int]]]]
+    frames: list[str]
+
+
+class SegEvaluation(EvaluationResult):
+    """``metrics.json`` of ``evaluate-seg`` (the module doc lists every key): the result and where it came from."""
+
+    kind: str
+    version: int
+    checkpoint: str | None
+    data: str | None
+    split: str | None
+    depth: str | None
+    encoding: str | None
+    num_classes: int
+    ignore_index: int
+    class_names: list[str]
+    drives: list[str] | None
+    model: dict[str, Any] | None
+    predictions: str | None
+    scales: list[float] | None
+    flip: bool | None
 
 
 @dataclass(frozen=True)
@@ -77,7 +106,7 @@ class EvalFrame:
 
 def evaluate_predictions(frames: Iterable[EvalFrame], num_classes: int = NUM_CLASSES,
                          class_names: Sequence[str] | None = None,
-                         on_frame: Callable[[EvalFrame], None] | None = None) -> dict:
+                         on_frame: Callable[[EvalFrame], None] | None = None) -> EvaluationResult:
     """Accumulate the frames' confusion matrices and score them.
 
     Args:
@@ -122,12 +151,11 @@ def evaluate_predictions(frames: Iterable[EvalFrame], num_classes: int = NUM_CLA
     except ValueError as e:  # frames with and frames without lidar
         raise DepthsegError(str(e)) from None
     keys = ("all", *REGION_NAMES) if result["regions"] is not None else ("all",)
-    result["per_drive"] = {
+    per_drive = {
         group: {key: getattr(per_group[group], "confusion" if key == "all" else f"confusion_{key}").tolist()
                 for key in keys}
         for group in sorted(per_group)}
-    result["frames"] = ids
-    return result
+    return {**result, "per_drive": per_drive, "frames": ids}
 
 
 def frame_drives(layout: DatasetLayout, ids: Sequence[str]) -> list[str] | None:
@@ -137,13 +165,13 @@ def frame_drives(layout: DatasetLayout, ids: Sequence[str]) -> list[str] | None:
     return None if any(d is None for d in drives) else sorted(set(drives))
 
 
-def evaluation_record(result: dict, *, data: str | Path | None, split: str | None, checkpoint: str | Path | None,
-                      depth: str | None, encoding: str | None, predictions: bool,
+def evaluation_record(result: EvaluationResult, *, data: str | Path | None, split: str | None,
+                      checkpoint: str | Path | None, depth: str | None, encoding: str | None, predictions: bool,
                       class_names: Sequence[str] = TRAIN_CLASS_NAMES, drives: Sequence[str] | None = None,
-                      model: dict | None = None, views: dict | None = None) -> dict:
+                      model: dict | None = None, views: dict | None = None) -> SegEvaluation:
     """``metrics.json``'s content: :func:`evaluate_predictions`' result with what the report needs to find the
     images, labels and depth maps again."""
-    record = {
+    return {
         "kind": KIND,
         "version": VERSION,
         "checkpoint": None if checkpoint is None else str(Path(checkpoint).resolve()),
@@ -154,15 +182,14 @@ def evaluation_record(result: dict, *, data: str | Path | None, split: str | Non
         "num_classes": len(class_names),
         "ignore_index": IGNORE_INDEX,
         "class_names": list(class_names),
+        **result,  # its last key is "frames"
+        "frames": list(result["frames"]),
+        "drives": None if drives is None else list(drives),
+        "model": model,
+        "predictions": PRED_DIR if predictions else None,
+        "scales": None if views is None else list(views["scales"]),
+        "flip": None if views is None else bool(views["flip"]),
     }
-    record.update({k: v for k, v in result.items() if k != "frames"})
-    record["frames"] = list(result["frames"])
-    record["drives"] = None if drives is None else list(drives)
-    record["model"] = model
-    record["predictions"] = PRED_DIR if predictions else None
-    record["scales"] = None if views is None else list(views["scales"])
-    record["flip"] = None if views is None else bool(views["flip"])
-    return record
 
 
 class PredictionWriter:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TypedDict
 
 import numpy as np
 import torch
@@ -37,6 +38,40 @@ from depthseg.io.labels import IGNORE_INDEX, NUM_CLASSES, TRAIN_CLASS_NAMES
 
 REGION_NAMES = ("upper", "lower")
 POPULATED_FRACTION = 0.01
+
+
+class FixedListScores(TypedDict):
+    """:func:`fixed_list_scores`' result."""
+
+    classes: list[int]
+    class_list_names: list[str]
+    miou_fixed: float | None
+    excluded_fixed: list[str]
+    stray: list[str]
+
+
+class Scores(FixedListScores):
+    """:func:`scores_from_confusion`'s result (fractions 0..1, None where undefined)."""
+
+    miou: float | None
+    pixel_accuracy: float | None
+    iou: dict[str, float | None]
+    excluded: list[str]
+    pixels: int
+    confusion: list[list[int]]
+
+
+class RegionScores(Scores, total=False):
+    """A region's scores: :class:`Scores` plus the populated-class mean (``populated_fraction`` given)."""
+
+    miou_populated: float | None
+    populated: list[str]
+
+
+class Summary(Scores):
+    """:meth:`SegMetrics.summary`: the whole image's scores and each region's (None without lidar masks)."""
+
+    regions: dict[str, RegionScores] | None
 
 
 def _matrix(confusion: np.ndarray | torch.Tensor | Sequence, num_classes: int) -> np.ndarray:
@@ -54,7 +89,7 @@ def gt_classes(confusion: np.ndarray | torch.Tensor | Sequence) -> list[int]:
 
 
 def fixed_list_scores(confusion: np.ndarray | torch.Tensor | Sequence, classes: Sequence[int],
-                      class_names: Sequence[str] = TRAIN_CLASS_NAMES) -> dict:
+                      class_names: Sequence[str] = TRAIN_CLASS_NAMES) -> FixedListScores:
     """Mean IoU over a fixed class list.
 
     Args:
@@ -87,7 +122,8 @@ def fixed_list_scores(confusion: np.ndarray | torch.Tensor | Sequence, classes: 
 
 
 def scores_from_confusion(confusion: np.ndarray | torch.Tensor, class_names: Sequence[str] = TRAIN_CLASS_NAMES,
-                          populated_fraction: float | None = None, classes: Sequence[int] | None = None) -> dict:
+                          populated_fraction: float | None = None,
+                          classes: Sequence[int] | None = None) -> RegionScores:
     """Scores of one confusion matrix.
 
     Args:
@@ -112,14 +148,14 @@ def scores_from_confusion(confusion: np.ndarray | torch.Tensor, class_names: Seq
     total = int(cm.sum())
     iou = {name: (float(tp[c] / union[c]) if union[c] > 0 else None) for c, name in enumerate(class_names)}
     present = [v for v in iou.values() if v is not None]
-    out = {
+    out: RegionScores = {
         "miou": float(np.mean(present)) if present and total else None,
         "pixel_accuracy": float(tp.sum() / total) if total else None,
         "iou": iou,
         "excluded": [name for name, v in iou.items() if v is None],
         "pixels": total,
+        **fixed_list_scores(cm, gt_classes(cm) if classes is None else classes, class_names),
     }
-    out.update(fixed_list_scores(cm, gt_classes(cm) if classes is None else classes, class_names))
     if populated_fraction is not None:
         populated = [name for c, name in enumerate(class_names) if total and gt[c] >= populated_fraction * total]
         out["miou_populated"] = float(np.mean([iou[n] for n in populated])) if populated else None
@@ -234,18 +270,17 @@ class SegMetrics(Metric):
             raise ValueError(f"SegMetrics score {self.score!r}: not one of {', '.join(values)}")
         return values[self.score]
 
-    def summary(self) -> dict:
+    def summary(self) -> Summary:
         """The full result, synchronised over DDP ranks like ``compute``: the keys of
         :func:`scores_from_confusion` plus ``regions: {upper, lower}`` (each with ``miou_populated``) or
         ``regions: None`` when the images had no masks."""
         with self.sync_context(should_sync=self._to_sync, should_unsync=self._should_unsync):
             return self._nested()
 
-    def _nested(self) -> dict:
+    def _nested(self) -> Summary:
         result = scores_from_confusion(self.confusion, self.class_names)
         regions = None
         if self._has_regions():
             regions = {name: scores_from_confusion(getattr(self, f"confusion_{name}"), self.class_names,
                                                    self.populated_fraction) for name in REGION_NAMES}
-        result["regions"] = regions
-        return result
+        return {**result, "regions": regions}
