@@ -18,3 +18,12 @@ def samples() -> Path:
     if not SAMPLES.is_dir():
         pytest.skip(f"real KITTI samples not found at {SAMPLES} (set DEPTHSEG_KITTI_SAMPLES to use others)")
     return SAMPLES
+
+
+@pytest.fixture(scope="session")
+def quick_demo(tmp_path_factory):
+    """The suite's one ``depthseg demo --quick``, from a non-editable install where one can be built
+    (:mod:`tests.quick_demo`)."""
+    from .quick_demo import quick_demo_run
+
+    return quick_demo_run(tmp_path_factory.mktemp("quick_demo"))

@@ -29,11 +29,9 @@ def _confusion(layout, folder, ids, region=None):
 
 
 @pytest.mark.slow
-def test_quick_demo_runs_every_stage_writes_its_report_and_a_rerun_skips_everything(tmp_path, capsys):
-    out = tmp_path / "demo"
-    args = ["demo", "--quick", "--out", str(out), "--workers", "1"]
-    assert main(args) == 0
-    printed = capsys.readouterr().out
+def test_quick_demo_runs_every_stage_writes_its_report_and_a_rerun_skips_everything(quick_demo):
+    out = quick_demo.out  # the suite's one quick demo (tests/quick_demo.py), from an installed copy where it can be
+    printed = quick_demo.stdout
     n_stages = printed.count("running depthseg")
     assert f"[demo {n_stages}/{n_stages}] compare" in printed and "demo finished" in printed
 
@@ -101,18 +99,25 @@ def test_quick_demo_runs_every_stage_writes_its_report_and_a_rerun_skips_everyth
             assert model[key] == pytest.approx(iou.mean(), abs=1e-9), (name, key)
 
     # a rerun continues: every stage is done, nothing runs again
-    assert main(args) == 0
-    printed = capsys.readouterr().out
-    assert printed.count("done earlier") == n_stages and "running depthseg" not in printed
+    again = quick_demo.again()
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert again.stdout.count("done earlier") == n_stages and "running depthseg" not in again.stdout
 
     # --report-only writes the same summary again from the finished outputs, running nothing
     (out / "summary.json").unlink()
-    assert main([*args, "--report-only"]) == 0
-    assert "running depthseg" not in capsys.readouterr().out
+    again = quick_demo.again("--report-only")
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "running depthseg" not in again.stdout
     assert json.loads((out / "summary.json").read_text()) == summary
-    (out / "stages" / "compare.json").unlink()
-    assert main([*args, "--report-only"]) == 2
-    assert "--report-only needs a finished demo of these settings; not done: compare" in capsys.readouterr().err
+    record = out / "stages" / "compare.json"
+    kept = record.read_bytes()
+    record.unlink()
+    try:
+        again = quick_demo.again("--report-only")
+        assert again.returncode == 2
+        assert "--report-only needs a finished demo of these settings; not done: compare" in again.stderr
+    finally:
+        record.write_bytes(kept)
 
 
 def test_demo_never_uses_or_replaces_a_folder_it_did_not_write(tmp_path, capsys):
