@@ -29,8 +29,8 @@ HAVE_ORT = importlib.util.find_spec("onnxruntime") is not None
 pytestmark = pytest.mark.skipif(not HAVE_ONNX, reason="onnx/onnxscript not installed")
 
 
-def _export(capsys, model: str, checkpoint: Path, out: Path, size: str = "48x32") -> str:
-    assert main(["export", model, "--checkpoint", str(checkpoint), "--out", str(out), "--size", size]) == 0
+def _export(capsys, model: str, checkpoint: Path, out: Path, size: str = "48x32", *options: str) -> str:
+    assert main(["export", model, "--checkpoint", str(checkpoint), "--out", str(out), "--size", size, *options]) == 0
     printed = capsys.readouterr().out
     assert out.is_file(), printed
     return printed
@@ -101,20 +101,22 @@ def test_ssdc_export_of_the_official_weights_reproduces_the_official_outputs(tmp
 
 @pytest.mark.slow
 def test_psmnet_export_of_a_finetune_py_checkpoint_matches_pytorch(tmp_path: Path, capsys) -> None:
-    """Traced at 48x32 (padded to 256x256 inside); the graph runs at a size whose SPP pools give 1 row and 2
-    columns, beyond 256 (padded to 272x528), and at a multiple of 16 that needs no padding."""
+    """Traced at 48x32 (padded to 256x256 inside) with the SceneFlow model's options (``--maxdisp 96
+    --align-corners 0``, which reach the network); the graph runs at a size whose SPP pools give 1 row and 2 columns,
+    beyond 256 (padded to 272x528), and at a multiple of 16 that needs no padding. The defaults (192, align_corners
+    True) are exported from the official weights below."""
     torch.set_num_threads(1)
     ckpt = psmnet_checkpoint(tmp_path / "pretrained_model_KITTI2015.tar")  # finetune.py's layout, 'module.' keys
     out = tmp_path / "psmnet.onnx"
-    printed = _export(capsys, "psmnet", ckpt, out)
-    assert "(PSMNet stackhourglass (inference form), maxdisp 192, align_corners True, 5.22 M parameters" in printed
+    printed = _export(capsys, "psmnet", ckpt, out, "48x32", "--maxdisp", "96", "--align-corners", "0")
+    assert "(PSMNet stackhourglass (inference form), maxdisp 96, align_corners False, 5.22 M parameters" in printed
     assert "inputs left [B,3,H,W], right [B,3,H,W])" in printed
     if not HAVE_ORT:
         assert "not checked" in printed
         return
     assert "onnxruntime matches PyTorch" in printed and "at inputs 2x3x32x48 and 1x3x37x51" in printed
     session = _session(out, ["left", "right"], ["disparity"])
-    net = psmnet.load_official_checkpoint(ckpt)  # as built, not the BN-folded exported form
+    net = psmnet.load_official_checkpoint(ckpt, maxdisp=96, align_corners=False)  # as built, not BN-folded
     for batch, h, w in ((1, 260, 520), (2, 256, 256)):
         x = psmnet_example(batch, h, w, torch.Generator().manual_seed(h))
         with torch.no_grad():
@@ -122,6 +124,17 @@ def test_psmnet_export_of_a_finetune_py_checkpoint_matches_pytorch(tmp_path: Pat
         got = _run(session, ("left", "right"), x)
         assert got.shape == (batch, 1, h, w) and expected.amax() > 1
         assert _rel(got, expected) <= 1e-4, _rel(got, expected)
+
+
+def test_psmnet_options_are_refused_for_other_models_and_checked(tmp_path: Path, capsys) -> None:
+    ckpt = psmnet_checkpoint(tmp_path / "pretrained_model_KITTI2015.tar")
+    out = tmp_path / "x.onnx"
+    assert main(["export", "ssdc", "--checkpoint", str(ckpt), "--out", str(out), "--maxdisp", "96"]) == 2
+    assert "depthseg export ssdc: --maxdisp apply to psmnet only" in capsys.readouterr().err
+    assert main(["export", "psmnet", "--checkpoint", str(ckpt), "--out", str(out), "--maxdisp", "90"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "psmnet: maxdisp must be a positive multiple of 4, got 90" in err
+    assert not out.exists()
 
 
 @pytest.mark.slow
