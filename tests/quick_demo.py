@@ -71,7 +71,7 @@ class QuickDemo:
         return subprocess.run([*self.argv, *extra], cwd=self.cwd, env=self.env, capture_output=True, text=True)
 
 
-def _install(tmp: Path) -> tuple[list[str], Path, dict[str, str], Path]:
+def _install(tmp: Path) -> tuple[list[str], Path, dict[str, str]]:
     src = source_copy(tmp / "src")
     venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
@@ -82,7 +82,7 @@ def _install(tmp: Path) -> tuple[list[str], Path, dict[str, str], Path]:
     env = offline_env()
     subprocess.run([str(python), "-m", "pip", "install", "--no-deps", "--no-build-isolation", "-q", str(src)],
                    check=True, env=env, capture_output=True)
-    return [str(venv / "bin" / "depthseg")], purelib, env, python
+    return [str(venv / "bin" / "depthseg")], purelib, env
 
 
 def quick_demo_run(tmp: Path) -> QuickDemo:
@@ -90,7 +90,7 @@ def quick_demo_run(tmp: Path) -> QuickDemo:
     elsewhere = tmp / "elsewhere"
     elsewhere.mkdir(parents=True)
     if CAN_INSTALL:
-        command, purelib, env, _ = _install(tmp)
+        command, purelib, env = _install(tmp)
     else:
         command, purelib = [sys.executable, "-m", "depthseg"], None
         env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
